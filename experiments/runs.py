@@ -1,0 +1,121 @@
+"""One closed-loop run of the Falcon, configured by name: the composition of models and engine."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from models.falcon import (FALCON, Backstepping, FalconReference, FalconVehicle, step)
+from models.trajectories import trajectory_by_name
+from sqpmpc.controllers import (CONTROLLERS, DMPC, MDMPC, NMPC, RDMPC,
+                                BacksteppingController)
+from sqpmpc.errors import InvalidParameterError, unknown_name
+from sqpmpc.qp import make_backend
+from sqpmpc.simulation import CyclicDisturbance, NoDisturbance, SimulationResult, simulate
+from sqpmpc.validation import as_array, positive_float, positive_int
+
+#: x(0) of Section 5.1.
+PAPER_INITIAL_STATE = (0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
+DISTURBANCES = ("none", "paper")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Settings of one run; the defaults are the paper's (SPEC.md)."""
+
+    controller: str = "bsc"  #: bsc, nmpc, dmpc, mdmpc or rdmpc
+    trajectory: str = "sine"  #: sine (Case I), eight (Case II), circle or spline
+    steps: int = 300  #: closed-loop steps (30 s at delta = 0.1 s)
+    horizon: int = 5  #: prediction horizon N (ignored by bsc)
+    plant_error: float = 0.0  #: hydrodynamic error of the plant (0.2 for Section 5.3)
+    disturbance: str = "none"  #: none or paper (the cyclic w of Section 5.3)
+    disturbance_scale: float = 1.0  #: multiplies the paper's disturbance
+    initial_state: tuple[float, ...] = PAPER_INITIAL_STATE  #: x(0) = [x, y, psi, u, v, r]
+    backend: str = "osqp"  #: QP backend
+    delayed_neighbours: bool = False  #: DMPC with mismatched assumed trajectories (Figs 11-12)
+    time_budget: float = 0.1  #: rDMPC t_max (s)
+    adapt_horizon: bool = False  #: rDMPC also adapts N
+    dt: float = 0.1  #: sampling period (s)
+    method: str = "euler"  #: discretization of model and plant
+    extra: dict = field(default_factory=dict, compare=False)  #: free-form labels for summary.json
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise unknown_name("controller", self.controller, CONTROLLERS)
+        if self.disturbance not in DISTURBANCES:
+            raise unknown_name("disturbance", self.disturbance, DISTURBANCES)
+        positive_int(self.steps, "steps")
+        positive_int(self.horizon, "horizon N")
+        positive_float(self.dt, "dt (s)")
+        positive_float(self.time_budget, "time budget (s)")
+        positive_float(self.disturbance_scale, "disturbance scale", allow_zero=True)
+        if not (np.isfinite(self.plant_error) and self.plant_error > -1):
+            raise InvalidParameterError(
+                f"plant error must be a fraction greater than -1 (0.2 for 20%), got {self.plant_error!r}")
+        as_array(self.initial_state, "initial state", (6,))
+        make_backend(self.backend)  # unknown names fail here, before any run
+        trajectory_by_name(self.trajectory)
+
+
+def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: FalconReference,
+                     law: Backstepping):
+    """The controller named by ``config``."""
+    N, backend = config.horizon, config.backend
+    if config.controller == "bsc":
+        return BacksteppingController(vehicle, law)
+    if config.controller == "nmpc":
+        return NMPC(vehicle, reference, N, backend, safe_law=law)
+    if config.controller == "dmpc":
+        return DMPC(vehicle, reference, N, backend, delayed_neighbours=config.delayed_neighbours,
+                    safe_law=law)
+    if config.controller == "mdmpc":
+        return MDMPC(vehicle, reference, law, N, backend)
+    return RDMPC(vehicle, reference, law, N, backend, t_max=config.time_budget,
+                 adapt_horizon=config.adapt_horizon)
+
+
+def run(config: RunConfig, progress=None) -> SimulationResult:
+    """Simulate one closed loop; the plant carries ``config.plant_error``."""
+    duration = config.steps * config.dt + (config.horizon + 2) * config.dt
+    vehicle = FalconVehicle(FALCON, config.dt, config.method)
+    reference = FalconReference(trajectory_by_name(config.trajectory), FALCON, duration)
+    law = Backstepping(reference, FALCON)
+    controller = build_controller(config, vehicle, reference, law)
+    plant_parameters = FALCON.with_hydrodynamic_error(config.plant_error)
+    disturbance = (CyclicDisturbance(config.disturbance_scale) if config.disturbance == "paper"
+                   else NoDisturbance())
+
+    def plant_step(x, tau):
+        return step(x, tau, plant_parameters, config.dt, config.method)
+
+    meta = {
+        "controller": config.controller,
+        "trajectory": config.trajectory,
+        "horizon": None if config.controller == "bsc" else config.horizon,
+        "plant_error": config.plant_error,
+        "disturbance": config.disturbance,
+        "disturbance_scale": config.disturbance_scale,
+        "initial_state": list(map(float, config.initial_state)),
+        "backend": None if config.controller == "bsc" else config.backend,
+        "delayed_neighbours": config.delayed_neighbours,
+        "time_budget": config.time_budget if config.controller == "rdmpc" else None,
+        "method": config.method,
+        "thrust_limit": vehicle.thrust_limit,
+        **config.extra,
+    }
+    return simulate(plant_step, controller, reference, np.asarray(config.initial_state, float),
+                    config.steps, config.dt, disturbance, meta, progress)
+
+
+def run_and_write(config: RunConfig, out_dir: Path, plots: bool = True, progress=None) -> dict:
+    """Run and write the result files into ``out_dir``; returns the summary."""
+    from sqpmpc.results import write_result
+
+    return write_result(run(config, progress), Path(out_dir), plots=plots)
+
+
+def config_dict(config: RunConfig) -> dict:
+    """``config`` as plain data."""
+    return asdict(config)

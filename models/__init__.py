@@ -1,0 +1,1 @@
+"""Vehicle models for sqpmpc: the Falcon AUV of Shen & Shi (2020)."""

@@ -1,0 +1,107 @@
+"""Backstepping law (23), Lyapunov function (24) and its derivative Vdot(x, tau) (25)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .parameters import FALCON, FalconParameters
+from .reference import FalconReference
+
+#: S with dR/dt = r R S (SPEC.md).
+S_SKEW = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+
+def rotation(psi: float) -> np.ndarray:
+    """R(psi) of (1), the rotation about z from the body to the global frame."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def wrap_angle(a):
+    """Angle modulo 2 pi in [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class BacksteppingTerms:
+    """The intermediate quantities of (23)-(25) at one state and time."""
+
+    R: np.ndarray  #: R(psi)
+    eta_err: np.ndarray  #: eta~ = eta - eta_d (heading modulo 2 pi) (m, m, rad)
+    s: np.ndarray  #: s = eta_dot - eta_r_dot (m/s, m/s, rad/s)
+    nu_r: np.ndarray  #: v_r = R^T eta_r_dot
+    nu_r_dot: np.ndarray  #: dv_r/dt
+    M: np.ndarray
+    C: np.ndarray  #: C(v) at the measured velocity
+    D: np.ndarray  #: D(v) at the measured velocity
+
+
+@dataclass(frozen=True)
+class Backstepping:
+    """The auxiliary law h(x) of (23) and its Lyapunov function V of (24).
+
+    Parameters
+    ----------
+    reference : FalconReference
+        Desired trajectory.
+    parameters : FalconParameters
+        Controller's model.
+    K_p, K_d, Lambda : ndarray (3, 3)
+        Gains, all the identity in the paper (SPEC.md).
+    """
+
+    reference: FalconReference
+    parameters: FalconParameters = FALCON
+    K_p: np.ndarray = field(default_factory=lambda: np.eye(3))
+    K_d: np.ndarray = field(default_factory=lambda: np.eye(3))
+    Lambda: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def terms(self, t: float, x: np.ndarray) -> BacksteppingTerms:
+        """Evaluate the quantities of (23)-(24) at time ``t`` (s) and state ``x``."""
+        a = self.reference.augment(t)
+        x_d = a["x_d"][0]
+        eta_d_dot, eta_d_ddot = a["eta_d_dot"][0], a["eta_d_ddot"][0]
+        P = self.parameters
+        nu = np.asarray(x[3:6], dtype=np.float64)
+        R = rotation(x[2])
+        eta_err = np.asarray(x[0:3], dtype=np.float64) - x_d[0:3]
+        eta_err[2] = wrap_angle(eta_err[2])
+        eta_r_dot = eta_d_dot - self.Lambda @ eta_err
+        nu_r = R.T @ eta_r_dot
+        eta_dot = R @ nu
+        s = eta_dot - eta_r_dot
+        nu_r_dot = (-nu[2] * R.T @ S_SKEW @ eta_r_dot
+                    + R.T @ (eta_d_ddot - self.Lambda @ (eta_dot - eta_d_dot)))
+        return BacksteppingTerms(R, eta_err, s, nu_r, nu_r_dot, P.inertia_matrix(),
+                                 P.coriolis_matrix(nu), P.damping_matrix(nu))
+
+    def law(self, t: float, x: np.ndarray) -> np.ndarray:
+        """h(x) = M v_r_dot + C v_r + D v_r - R^T K_p eta~ - R^T K_d s of (23) (N, N, N m)."""
+        b = self.terms(t, x)
+        return (b.M @ b.nu_r_dot + b.C @ b.nu_r + b.D @ b.nu_r
+                - b.R.T @ self.K_p @ b.eta_err - b.R.T @ self.K_d @ b.s)
+
+    def value(self, t: float, x: np.ndarray) -> float:
+        """V(x) = 1/2 s^T M* s + 1/2 eta~^T K_p eta~ of (24), M* = R M R^T."""
+        b = self.terms(t, x)
+        return float(0.5 * b.s @ (b.R @ b.M @ b.R.T) @ b.s + 0.5 * b.eta_err @ self.K_p @ b.eta_err)
+
+    def vdot_coefficients(self, t: float, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """Vdot(x, tau) = c . tau + d, affine in tau (SPEC.md's reading of (25)).
+
+        ``Vdot = s^T R (tau - M v_r_dot - C v_r - D v_r + R^T K_p eta~) - s^T D* s
+        - eta~^T K_p Lambda eta~`` with ``D* = R D R^T``.
+        """
+        b = self.terms(t, x)
+        c = b.R.T @ b.s
+        bias = b.M @ b.nu_r_dot + b.C @ b.nu_r + b.D @ b.nu_r - b.R.T @ self.K_p @ b.eta_err
+        d = (-c @ bias - b.s @ (b.R @ b.D @ b.R.T) @ b.s
+             - b.eta_err @ self.K_p @ self.Lambda @ b.eta_err)
+        return c, float(d)
+
+    def vdot(self, t: float, x: np.ndarray, tau: np.ndarray) -> float:
+        """Vdot(x, tau) of (25) for a generalized thrust ``tau``."""
+        c, d = self.vdot_coefficients(t, x)
+        return float(c @ np.asarray(tau) + d)

@@ -1,0 +1,93 @@
+"""The Falcon as :class:`sqpmpc.dynamics.DiscreteDynamics`: whole vehicle or one subsystem."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sqpmpc.errors import InvalidParameterError, unknown_name
+
+from . import kernels
+from .parameters import FALCON, FalconParameters
+
+STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
+FORCE_NAMES = ("F_u", "F_v", "F_r")
+#: Per-stage parameter layout of every Falcon dynamics: full state (6) then thrust offset (3).
+N_STAGE_PARAMS = 9
+METHODS = {"euler": kernels.EULER, "rk4": kernels.RK4}
+
+
+class FalconDynamics:
+    """Discrete Falcon model, embedded as a subsystem with its own states and inputs.
+
+    The full state at a stage is the stage parameter ``p[:6]`` with the owned
+    ``states`` replaced by the decision trajectory; the generalized thrust is
+    ``tau = p[6:9] + input_map @ u``. The whole vehicle in thrust space is
+    ``states = (0..5)``, ``input_map = B``; the surge subsystem of (13) is
+    ``states = (x, y, psi, u)``, ``input_map = e_1``, with the assumed ``v, r`` in ``p``.
+
+    Parameters
+    ----------
+    parameters : FalconParameters
+        Model coefficients.
+    dt : float
+        Sampling period delta (s).
+    input_map : ndarray, shape (3, nu)
+        Map from the decision input to tau (N per input unit).
+    states : sequence of int
+        Indices of the owned states in ``[x, y, psi, u, v, r]``.
+    method : {"euler", "rk4"}
+        Discretization; explicit Euler is the paper's.
+    """
+
+    n_params = N_STAGE_PARAMS
+
+    def __init__(
+        self,
+        parameters: FalconParameters = FALCON,
+        dt: float = 0.1,
+        input_map: np.ndarray | None = None,
+        states: tuple[int, ...] = (0, 1, 2, 3, 4, 5),
+        method: str = "euler",
+    ) -> None:
+        if method not in METHODS:
+            raise unknown_name("discretization method", method, list(METHODS))
+        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+            raise InvalidParameterError(f"dt must be a positive number of seconds, got {dt!r}")
+        self.parameters = parameters
+        self.dt = float(dt)
+        self.method = method
+        self.theta = parameters.as_array()
+        self.states = np.ascontiguousarray(states, dtype=np.int64)
+        if input_map is None:
+            input_map = np.eye(3)
+        self.input_map = np.ascontiguousarray(input_map, dtype=np.float64)
+        if self.input_map.ndim != 2 or self.input_map.shape[0] != 3:
+            raise InvalidParameterError(
+                f"input_map must have shape (3, nu), got {self.input_map.shape}"
+            )
+        self.nx = int(self.states.size)
+        self.nu = int(self.input_map.shape[1])
+        self._method = METHODS[method]
+
+    def rollout(self, x0: np.ndarray, U: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """Predicted states ``(N + 1, nx)``."""
+        return kernels.rollout(x0, U, params, self.theta, self.dt, self._method,
+                               self.states, self.input_map)
+
+    def linearize(self, x0: np.ndarray, U: np.ndarray, params: np.ndarray):
+        """Predicted states and the stage Jacobians ``A (N, nx, nx)``, ``B (N, nx, nu)``."""
+        return kernels.linearize(x0, U, params, self.theta, self.dt, self._method,
+                                 self.states, self.input_map)
+
+
+def step(x: np.ndarray, tau: np.ndarray, parameters: FalconParameters = FALCON,
+         dt: float = 0.1, method: str = "euler") -> np.ndarray:
+    """One discrete step of the full model, x(k+1) = x(k) + delta f(x(k), tau(k)) for Euler."""
+    return kernels.step(np.asarray(x, dtype=np.float64), np.asarray(tau, dtype=np.float64),
+                        parameters.as_array(), float(dt), METHODS[method])
+
+
+def continuous(x: np.ndarray, tau: np.ndarray, parameters: FalconParameters = FALCON):
+    """Continuous dynamics f(x, tau) of (2), (4)."""
+    return kernels.continuous(np.asarray(x, dtype=np.float64), np.asarray(tau, dtype=np.float64),
+                              parameters.as_array())

@@ -1,0 +1,155 @@
+"""Compiled Falcon dynamics (2), (4) and the analytic Jacobians of their discrete steps.
+
+Coefficient vector ``theta = [M_udot, M_vdot, M_rdot, X_u, Y_v, N_r, D_u, D_v, D_r]``
+(see :meth:`FalconParameters.as_array`), state ``x = [x, y, psi, u, v, r]`` and
+generalized thrust ``tau = [F_u, F_v, F_r]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+EULER = 0
+RK4 = 1
+
+
+@njit(cache=True, nogil=True)
+def continuous(x, tau, theta):
+    """Right-hand side f(x, tau) of (2) and (4)."""
+    Mu, Mv, Mr, Xu, Yv, Nr, Du, Dv, Dr = theta
+    psi, u, v, r = x[2], x[3], x[4], x[5]
+    c, s = np.cos(psi), np.sin(psi)
+    out = np.empty(6)
+    out[0] = u * c - v * s
+    out[1] = u * s + v * c
+    out[2] = r
+    out[3] = (Mv * v * r - Xu * u - Du * u * abs(u) + tau[0]) / Mu
+    out[4] = (-Mu * u * r - Yv * v - Dv * v * abs(v) + tau[1]) / Mv
+    out[5] = ((Mu - Mv) * u * v - Nr * r - Dr * r * abs(r) + tau[2]) / Mr
+    return out
+
+
+@njit(cache=True, nogil=True)
+def continuous_jacobian(x, theta):
+    """Jacobians (df/dx, df/dtau) of (2), (4); d(u|u|)/du = 2|u|."""
+    Mu, Mv, Mr, Xu, Yv, Nr, Du, Dv, Dr = theta
+    psi, u, v, r = x[2], x[3], x[4], x[5]
+    c, s = np.cos(psi), np.sin(psi)
+    Jx = np.zeros((6, 6))
+    Jx[0, 2] = -u * s - v * c
+    Jx[0, 3] = c
+    Jx[0, 4] = -s
+    Jx[1, 2] = u * c - v * s
+    Jx[1, 3] = s
+    Jx[1, 4] = c
+    Jx[2, 5] = 1.0
+    Jx[3, 3] = (-Xu - 2.0 * Du * abs(u)) / Mu
+    Jx[3, 4] = Mv * r / Mu
+    Jx[3, 5] = Mv * v / Mu
+    Jx[4, 3] = -Mu * r / Mv
+    Jx[4, 4] = (-Yv - 2.0 * Dv * abs(v)) / Mv
+    Jx[4, 5] = -Mu * u / Mv
+    Jx[5, 3] = (Mu - Mv) * v / Mr
+    Jx[5, 4] = (Mu - Mv) * u / Mr
+    Jx[5, 5] = (-Nr - 2.0 * Dr * abs(r)) / Mr
+    Jt = np.zeros((6, 3))
+    Jt[3, 0] = 1.0 / Mu
+    Jt[4, 1] = 1.0 / Mv
+    Jt[5, 2] = 1.0 / Mr
+    return Jx, Jt
+
+
+@njit(cache=True, nogil=True)
+def step(x, tau, theta, dt, method):
+    """One discrete step: explicit Euler (the paper's) or classical RK4."""
+    if method == EULER:
+        return x + dt * continuous(x, tau, theta)
+    k1 = continuous(x, tau, theta)
+    k2 = continuous(x + 0.5 * dt * k1, tau, theta)
+    k3 = continuous(x + 0.5 * dt * k2, tau, theta)
+    k4 = continuous(x + dt * k3, tau, theta)
+    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+@njit(cache=True, nogil=True)
+def step_jacobian(x, tau, theta, dt, method):
+    """Discrete step and its analytic Jacobians (x_next, dx_next/dx, dx_next/dtau)."""
+    eye = np.eye(6)
+    if method == EULER:
+        Jx, Jt = continuous_jacobian(x, theta)
+        return x + dt * continuous(x, tau, theta), eye + dt * Jx, dt * Jt
+    k1 = continuous(x, tau, theta)
+    J1x, J1t = continuous_jacobian(x, theta)
+    x2 = x + 0.5 * dt * k1
+    k2 = continuous(x2, tau, theta)
+    J2x, J2t = continuous_jacobian(x2, theta)
+    K2x = J2x @ (eye + 0.5 * dt * J1x)
+    K2t = J2x @ (0.5 * dt * J1t) + J2t
+    x3 = x + 0.5 * dt * k2
+    k3 = continuous(x3, tau, theta)
+    J3x, J3t = continuous_jacobian(x3, theta)
+    K3x = J3x @ (eye + 0.5 * dt * K2x)
+    K3t = J3x @ (0.5 * dt * K2t) + J3t
+    x4 = x + dt * k3
+    k4 = continuous(x4, tau, theta)
+    J4x, J4t = continuous_jacobian(x4, theta)
+    K4x = J4x @ (eye + dt * K3x)
+    K4t = J4x @ (dt * K3t) + J4t
+    x_next = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    A = eye + dt / 6.0 * (J1x + 2.0 * K2x + 2.0 * K3x + K4x)
+    B = dt / 6.0 * (J1t + 2.0 * K2t + 2.0 * K3t + K4t)
+    return x_next, A, B
+
+
+@njit(cache=True, nogil=True)
+def _embed(z, fill, states):
+    x = fill[:6].copy()
+    for i in range(states.size):
+        x[states[i]] = z[i]
+    return x
+
+
+@njit(cache=True, nogil=True)
+def rollout(z0, U, params, theta, dt, method, states, input_map):
+    """Predicted trajectory of an embedded (sub)system over the horizon.
+
+    The full state at stage k is ``params[k, :6]`` with the owned ``states``
+    overwritten by the subsystem state; the thrust is
+    ``tau = params[k, 6:9] + input_map @ U[k]``.
+    """
+    N = U.shape[0]
+    nz = states.size
+    Z = np.empty((N + 1, nz))
+    Z[0] = z0
+    for k in range(N):
+        x = _embed(Z[k], params[k], states)
+        tau = params[k, 6:9] + input_map @ U[k]
+        xn = step(x, tau, theta, dt, method)
+        for i in range(nz):
+            Z[k + 1, i] = xn[states[i]]
+    return Z
+
+
+@njit(cache=True, nogil=True)
+def linearize(z0, U, params, theta, dt, method, states, input_map):
+    """Trajectory and stage Jacobians A_k = dz_{k+1}/dz_k, B_k = dz_{k+1}/du_k."""
+    N = U.shape[0]
+    nz = states.size
+    nu = U.shape[1]
+    Z = np.empty((N + 1, nz))
+    A = np.empty((N, nz, nz))
+    B = np.empty((N, nz, nu))
+    Z[0] = z0
+    for k in range(N):
+        x = _embed(Z[k], params[k], states)
+        tau = params[k, 6:9] + input_map @ U[k]
+        xn, Ax, Bt = step_jacobian(x, tau, theta, dt, method)
+        Bu = Bt @ input_map
+        for i in range(nz):
+            Z[k + 1, i] = xn[states[i]]
+            for j in range(nz):
+                A[k, i, j] = Ax[states[i], states[j]]
+            for j in range(nu):
+                B[k, i, j] = Bu[states[i], j]
+    return Z, A, B

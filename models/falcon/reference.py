@@ -1,0 +1,108 @@
+"""Reference augmentation (6) and reference thrust (17) of the Falcon."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models.trajectories import PlanarTrajectory
+from sqpmpc.errors import NonFiniteError
+
+from .parameters import FALCON, FalconParameters
+
+TWO_PI = 2.0 * np.pi
+
+
+class FalconReference:
+    """x_d(t) of (6) with psi_d unwrapped continuously, and tau_d(t) of (17).
+
+    Parameters
+    ----------
+    trajectory : PlanarTrajectory
+        Desired position p(t) (m); checked against Assumption 1 on ``[0, duration]``.
+    parameters : FalconParameters
+        Model of the controller, used by (17).
+    duration : float
+        Time span (s) on which the trajectory is checked.
+    """
+
+    def __init__(self, trajectory: PlanarTrajectory, parameters: FalconParameters = FALCON,
+                 duration: float = 60.0) -> None:
+        trajectory.check_assumption_1(duration)
+        self.trajectory = trajectory
+        self.parameters = parameters
+        self.name = trajectory.name
+        self._grid_t = np.empty(0)
+        self._grid_psi = np.empty(0)
+        self._extend_grid(max(duration, 1.0))
+
+    # -- heading unwrapping -------------------------------------------------------------
+    def _extend_grid(self, t_end: float) -> None:
+        t = np.arange(0.0, t_end + 0.02, 0.005)
+        d = self.trajectory.derivatives(t)
+        self._grid_t = t
+        self._grid_psi = np.unwrap(np.arctan2(d[1, :, 1], d[1, :, 0]))
+
+    def _unwrapped_heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        if t.size and t.max() > self._grid_t[-1]:
+            self._extend_grid(2.0 * float(t.max()))
+        continuous = np.interp(t, self._grid_t, self._grid_psi)
+        return raw + TWO_PI * np.round((continuous - raw) / TWO_PI)
+
+    # -- (6) ----------------------------------------------------------------------------
+    def augment(self, t) -> dict[str, np.ndarray]:
+        """Reference quantities at times ``t`` (s).
+
+        Returns ``x_d`` (len, 6) = [x_d, y_d, psi_d, u_d, v_d, r_d] of (6),
+        ``eta_d_dot`` = [xdot_d, ydot_d, r_d], ``eta_d_ddot`` = [xddot_d, yddot_d, rdot_d]
+        and ``nu_d_dot`` = [udot_d, 0, rdot_d].
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        if not np.all(np.isfinite(t)):
+            raise NonFiniteError(f"reference times must be finite, got {t!r}")
+        p, p1, p2, p3 = self.trajectory.derivatives(t)
+        xd1, yd1 = p1[:, 0], p1[:, 1]
+        xd2, yd2 = p2[:, 0], p2[:, 1]
+        xd3, yd3 = p3[:, 0], p3[:, 1]
+        speed2 = xd1**2 + yd1**2
+        u_d = np.sqrt(speed2)
+        cross = xd1 * yd2 - yd1 * xd2
+        r_d = cross / speed2
+        udot_d = (xd1 * xd2 + yd1 * yd2) / u_d
+        rdot_d = ((xd1 * yd3 - yd1 * xd3) * speed2 - 2.0 * cross * (xd1 * xd2 + yd1 * yd2)) / speed2**2
+        psi_d = self._unwrapped_heading(t, np.arctan2(yd1, xd1))
+        x_d = np.column_stack([p[:, 0], p[:, 1], psi_d, u_d, np.zeros_like(u_d), r_d])
+        return {
+            "x_d": x_d,
+            "eta_d_dot": np.column_stack([xd1, yd1, r_d]),
+            "eta_d_ddot": np.column_stack([xd2, yd2, rdot_d]),
+            "nu_d_dot": np.column_stack([udot_d, np.zeros_like(u_d), rdot_d]),
+        }
+
+    def states(self, t, x_now: np.ndarray | None = None) -> np.ndarray:
+        """x_d(t) of (6), shape (len, 6); psi_d shifted by 2 pi k to lie nearest ``x_now[2]``.
+
+        Heading errors are compared modulo 2 pi, so the reference heading is moved to the
+        branch closest to the vehicle's heading at the first time.
+        """
+        x_d = self.augment(t)["x_d"]
+        if x_now is not None:
+            x_d[:, 2] += TWO_PI * np.round((x_now[2] - x_d[0, 2]) / TWO_PI)
+        return x_d
+
+    # -- (17) ---------------------------------------------------------------------------
+    def forces(self, t) -> np.ndarray:
+        r"""Reference thrust tau_d = M nu_d_dot + C(nu_d) nu_d + D(nu_d) nu_d of (17), v_d = 0.
+
+        .. math:: F_{ud} = M_{\dot u}\dot u_d + X_u u_d + D_u u_d|u_d|,\quad
+                  F_{vd} = M_{\dot u} u_d r_d,\quad
+                  F_{rd} = M_{\dot r}\dot r_d + N_r r_d + D_r r_d|r_d|
+        """
+        a = self.augment(t)
+        P = self.parameters
+        u_d, r_d = a["x_d"][:, 3], a["x_d"][:, 5]
+        udot_d, rdot_d = a["nu_d_dot"][:, 0], a["nu_d_dot"][:, 2]
+        return np.column_stack([
+            P.M_udot * udot_d + P.X_u * u_d + P.D_u * u_d * np.abs(u_d),
+            P.M_udot * u_d * r_d,
+            P.M_rdot * rdot_d + P.N_r * r_d + P.D_r * r_d * np.abs(r_d),
+        ])

@@ -1,0 +1,112 @@
+"""What every controller returns, and the safe command it falls back to."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..vehicle import LyapunovDesign, Vehicle
+
+OK = "ok"
+RELAXED = "relaxed"
+
+
+def fallback(reason: str) -> str:
+    """Status string of a step that fell back to the safe command."""
+    return f"fallback:{reason}"
+
+
+@dataclass(frozen=True)
+class SubproblemStats:
+    """Statistics of one (sub)problem solve within a control step."""
+
+    name: str
+    solve_ms: float
+    sqp_iter: int
+    qp_iter: int
+    sqp_status: str
+    flops_measured: float
+    flops_a_priori: float
+    relaxed: bool = False
+
+
+@dataclass(frozen=True)
+class StepStats:
+    """Statistics of one control step."""
+
+    status: str  #: ``ok``, ``relaxed`` or ``fallback:<reason>``
+    solve_ms: float  #: wall-clock time of the whole step (ms)
+    sqp_iter: int = 0  #: summed over the subproblems
+    qp_iter: int = 0  #: summed over the subproblems and SQP iterations
+    flops_measured: float = 0.0  #: (10) with the measured QP iterations
+    flops_a_priori: float = 0.0  #: (10) with i_IP = sqrt(N m) log(1/eps)
+    subproblems: tuple[SubproblemStats, ...] = ()
+    extra: dict[str, float] = field(default_factory=dict)  #: controller-specific numbers
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command to apply on [t, t + delta): thrusts and their generalized thrust."""
+
+    tau: np.ndarray  #: generalized thrust B u (N, N, N m)
+    thrusts: np.ndarray  #: thruster forces (N), each within the thrust limit
+    stats: StepStats
+
+
+class Controller(Protocol):
+    """A receding-horizon (or static) feedback law."""
+
+    name: str
+    horizon: int | None
+
+    def reset(self) -> None:
+        """Forget every warm start; the next command is the first of a run."""
+        ...
+
+    def command(self, t: float, x: np.ndarray) -> Command:
+        """The command for the state ``x`` measured at time ``t`` (s)."""
+        ...
+
+
+class SafeCommand:
+    """The theory's safe choice when a solve fails: the auxiliary law, allocated and clipped.
+
+    A command is valid when it is finite and every thrust lies within the limit.
+    """
+
+    def __init__(self, vehicle: Vehicle, law: LyapunovDesign | None) -> None:
+        self.vehicle = vehicle
+        self.law = law
+        self.limit = float(vehicle.thrust_limit)
+
+    def valid(self, thrusts: np.ndarray) -> bool:
+        """Finite, and within the thrust limit up to rounding."""
+        return bool(np.all(np.isfinite(thrusts)) and np.all(np.abs(thrusts) <= self.limit * (1 + 1e-9)))
+
+    def clip(self, thrusts: np.ndarray) -> np.ndarray:
+        """Thrusts clipped to the limit (rounding beyond it removed)."""
+        return np.clip(thrusts, -self.limit, self.limit)
+
+    def auxiliary(self, t: float, x: np.ndarray) -> np.ndarray:
+        """B+ h(x) clipped to the thrust limit; zero thrust if the law is absent or not finite."""
+        if self.law is not None:
+            with np.errstate(all="ignore"):
+                thrusts = self.clip(self.vehicle.allocate(self.law.law(t, x)))
+            if np.all(np.isfinite(thrusts)):
+                return thrusts
+        return np.zeros(self.vehicle.n_thrusters)
+
+    def command(self, thrusts: np.ndarray, stats: StepStats) -> Command:
+        """Package valid thrusts as a :class:`Command`."""
+        thrusts = self.clip(thrusts)
+        return Command(self.vehicle.generalize(thrusts), thrusts, stats)
+
+
+def shift(U: np.ndarray) -> np.ndarray:
+    """[u(1), ..., u(N-1), u(N-1)], the shifted previous solution of (16)."""
+    out = np.empty_like(U)
+    out[:-1] = U[1:]
+    out[-1] = U[-1]
+    return out

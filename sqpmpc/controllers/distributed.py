@@ -1,0 +1,364 @@
+"""Distributed NMPC: DMPC (Algorithm 1), mDMPC (Algorithm 2) and rDMPC (Algorithm 3).
+
+A distributed controller is a partition of the vehicle into subsystems, each owning some
+states and one generalized thrust (the vehicle supplies it); the thrusts it does not own
+enter its prediction through the assumed trajectories of (16).
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ..errors import InvalidParameterError, SQPMPCError
+from ..ocp import OCP
+from ..qp import QPBackend
+from ..sqp import SQPResult, SQPSettings, SQPSolver
+from ..validation import positive_float, positive_int
+from ..vehicle import LyapunovDesign, Reference, Subsystem, Vehicle
+from .base import OK, RELAXED, Command, SafeCommand, StepStats, SubproblemStats, fallback, shift
+from .nmpc import NMPC, controller_settings, subproblem_stats
+
+#: Below this |c_i| a contraction row carries no information on the subsystem's input.
+CONTRACTION_DEGENERATE = 1e-12
+
+
+class _Subproblem:
+    """The OCP of one subsystem, set up once per horizon."""
+
+    def __init__(self, vehicle: Vehicle, sub: Subsystem, horizon: int, n_general: int,
+                 backend, settings) -> None:
+        idx = np.asarray(sub.states)
+        self.sub = sub
+        self.idx = idx
+        self.ocp = OCP(vehicle.subsystem_dynamics(sub), horizon, vehicle.Q[np.ix_(idx, idx)],
+                       np.array([[vehicle.r_weight]]), vehicle.P[np.ix_(idx, idx)],
+                       -vehicle.force_limit, vehicle.force_limit, n_general=n_general)
+        self.solver = SQPSolver(self.ocp, backend, settings)
+
+
+class DMPC:
+    """Algorithm 1: the subproblems (13)-(15), independent within a step.
+
+    Parameters
+    ----------
+    vehicle, reference
+        Model and desired trajectory.
+    horizon : int
+        N.
+    backend, settings
+        QP backend and SQP settings for every subproblem.
+    delayed_neighbours : bool
+        Figs 11-12: each subsystem builds its assumed trajectory from its neighbours'
+        solutions of the previous sampling time, its own from the current one.
+    parallel : bool
+        Solve the subproblems on a thread pool. Off by default: on problems this
+        small, thread hand-off costs more than it saves (see ``sqpmpc bench``).
+    safe_law : LyapunovDesign, optional
+        Auxiliary law for the safe command.
+    """
+
+    name = "dmpc"
+    sequential = False
+    uses_contraction = False
+
+    def __init__(self, vehicle: Vehicle, reference: Reference, horizon: int = 5,
+                 backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
+                 delayed_neighbours: bool = False, parallel: bool = False,
+                 safe_law: LyapunovDesign | None = None) -> None:
+        self.vehicle = vehicle
+        self.reference = reference
+        self.horizon = positive_int(horizon, "horizon N")
+        self.backend = backend
+        self.settings = controller_settings(settings)
+        self.delayed_neighbours = bool(delayed_neighbours)
+        self.parallel = bool(parallel)
+        self.law = safe_law
+        self.safe = SafeCommand(vehicle, safe_law)
+        self._problems: dict[int, list[_Subproblem]] = {}
+        self._init: dict[int, NMPC] = {}
+        self._pool = ThreadPoolExecutor(len(vehicle.subsystems)) if self.parallel else None
+        self.reset()
+
+    # -- structure --------------------------------------------------------------------
+    def problems(self, horizon: int) -> list[_Subproblem]:
+        """The subproblems for horizon N, built on first use."""
+        if horizon not in self._problems:
+            rows = 1 if self.uses_contraction else 0
+            self._problems[horizon] = [
+                _Subproblem(self.vehicle, sub, horizon, rows, self.backend, self.settings)
+                for sub in self.vehicle.subsystems]
+        return self._problems[horizon]
+
+    def centralized(self, horizon: int) -> NMPC:
+        """Step 1: the centralized problem (7) that initializes the assumed thrusts."""
+        if horizon not in self._init:
+            self._init[horizon] = NMPC(self.vehicle, self.reference, horizon, self.backend,
+                                       self.settings, self.law)
+        return self._init[horizon]
+
+    def reset(self) -> None:
+        """Forget the assumed trajectories; the next step solves (7) again."""
+        self.tau_hat: np.ndarray | None = None
+        self._tau_hat_previous: np.ndarray | None = None
+        self.last_assumed_states: list[np.ndarray] = []
+
+    # -- one step ---------------------------------------------------------------------
+    def _initialize(self, t: float, x: np.ndarray, horizon: int) -> None:
+        nmpc = self.centralized(horizon)
+        nmpc.reset()
+        result = nmpc.plan(t, x)
+        thrusts = result.U if result.status.usable else nmpc.initial_guess(t)
+        self.tau_hat = self.vehicle.generalize(thrusts)
+        self._tau_hat_previous = self.tau_hat.copy()
+
+    def assumed_forces(self, sub_index: int) -> np.ndarray:
+        """tau_hat seen by one subsystem: (16), or with delayed neighbours for Figs 11-12."""
+        if not self.delayed_neighbours:
+            return self.tau_hat
+        tau = shift(self._tau_hat_previous)
+        tau[:, sub_index] = self.tau_hat[:, sub_index]
+        return tau
+
+    def _solve(self, prob: _Subproblem, x, x_ref, tau_hat, X_hat, u_ref, G, g, U0, max_iter):
+        i = prob.sub.input
+        params = np.hstack([X_hat[:-1], tau_hat])
+        start = time.perf_counter()
+        try:
+            result = prob.solver.solve(x[prob.idx], x_ref[:, prob.idx], u_ref, params, G, g,
+                                       U0, max_iter, check=False)
+        except SQPMPCError:
+            result = None
+        elapsed = (time.perf_counter() - start) * 1e3
+        if result is None or not result.status.usable or not np.all(np.isfinite(result.U)):
+            return None, elapsed, result
+        return result.U[:, 0], elapsed, result
+
+    def command(self, t: float, x: np.ndarray) -> Command:
+        """Algorithm 1, steps 2-6 (after step 1 at the first call)."""
+        return self._step(t, np.asarray(x, dtype=np.float64), self.horizon, None)
+
+    def _step(self, t, x, horizon, max_iter) -> Command:
+        start = time.perf_counter()
+        if self.tau_hat is None or self.tau_hat.shape[0] != horizon:
+            if self.tau_hat is None:
+                self._initialize(t, x, horizon)
+            else:
+                self._resize(horizon)
+        probs = self.problems(horizon)
+        times = t + np.arange(horizon + 1) * self.vehicle.dt
+        x_ref = self.reference.states(times, x)
+        tau_star, subs, failures, relaxed = self._solve_all(t, x, times, x_ref, probs, max_iter)
+        if failures:
+            thrusts = self._safe_thrusts(t, x)
+            status = fallback(failures[0])
+        else:
+            thrusts = self.vehicle.allocate(tau_star[0])
+            status = RELAXED if relaxed else OK
+            if not self.safe.valid(thrusts):
+                thrusts = self._safe_thrusts(t, x)
+                status = fallback("thrust_limit")
+            else:
+                self._tau_hat_previous = self.tau_hat
+                self.tau_hat = shift(tau_star)  # (16)
+        elapsed = (time.perf_counter() - start) * 1e3
+        extra = {"parallel_ms": max((s.solve_ms for s in subs), default=0.0)}
+        stats = StepStats(status=status, solve_ms=elapsed,
+                          sqp_iter=sum(s.sqp_iter for s in subs),
+                          qp_iter=sum(s.qp_iter for s in subs),
+                          flops_measured=sum(s.flops_measured for s in subs),
+                          flops_a_priori=sum(s.flops_a_priori for s in subs),
+                          subproblems=tuple(subs), extra=extra)
+        return self.safe.command(thrusts, stats)
+
+    def _solve_all(self, t, x, times, x_ref, probs, max_iter):
+        """Step 3-4 of Algorithm 1: assumed trajectories, then the subproblems."""
+        jobs = []
+        self.last_assumed_states = []
+        for j, prob in enumerate(probs):
+            tau_hat = self.assumed_forces(j)
+            X_hat = self.vehicle.rollout(x, tau_hat)  # step 3
+            self.last_assumed_states.append(X_hat)
+            U0 = tau_hat[:, prob.sub.input:prob.sub.input + 1]
+            jobs.append((prob, x, x_ref, tau_hat, X_hat, None, None, None, U0, max_iter))
+        if self._pool is not None:
+            outcomes = list(self._pool.map(lambda job: self._solve(*job), jobs))
+        else:
+            outcomes = [self._solve(*job) for job in jobs]
+        tau_star = np.empty_like(self.tau_hat)
+        subs, failures = [], []
+        for prob, (F, elapsed, result) in zip(probs, outcomes):
+            subs.append(self._stats(prob, result, elapsed, False))
+            if F is None:
+                failures.append(self._reason(result))
+            else:
+                tau_star[:, prob.sub.input] = F
+        return tau_star, subs, failures, False
+
+    # -- helpers ----------------------------------------------------------------------
+    @staticmethod
+    def _stats(prob, result: SQPResult | None, elapsed: float, relaxed: bool) -> SubproblemStats:
+        if result is None:
+            return SubproblemStats(prob.sub.name, elapsed, 0, 0, "backend_error", 0.0, 0.0, relaxed)
+        return subproblem_stats(prob.sub.name, result, elapsed, relaxed)
+
+    @staticmethod
+    def _reason(result: SQPResult | None) -> str:
+        return "backend_error" if result is None else result.status.value
+
+    def _safe_thrusts(self, t, x) -> np.ndarray:
+        """The shifted assumed thrusts if still valid, else the auxiliary law (and re-init)."""
+        thrusts = self.vehicle.allocate(self.tau_hat[0]) if self.tau_hat is not None else None
+        if thrusts is not None and self.safe.valid(thrusts) and np.all(
+                np.abs(self.tau_hat) <= self.vehicle.force_limit * (1 + 1e-9)):
+            self._tau_hat_previous = self.tau_hat
+            self.tau_hat = shift(self.tau_hat)
+            return thrusts
+        self.tau_hat = None
+        return self.safe.auxiliary(t, x)
+
+    def _resize(self, horizon: int) -> None:
+        """Truncate or extend (repeating the last stage) the assumed thrusts to N stages."""
+        def fit(tau):
+            if tau.shape[0] >= horizon:
+                return tau[:horizon].copy()
+            pad = np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)
+            return np.vstack([tau, pad])
+        self.tau_hat = fit(self.tau_hat)
+        self._tau_hat_previous = fit(self._tau_hat_previous)
+
+
+class MDMPC(DMPC):
+    """Algorithm 2: surge, sway, yaw in sequence, costs on F - F_d, contraction (18d)-(20d).
+
+    Subsystem j's constraint is ``Vdot(x(0), tau_j) <= Vdot(x(0), h(x(0)))`` where
+    ``tau_j`` holds the solutions of the subsystems before j, subsystem j's own first
+    input and the auxiliary law h for the ones after j. Vdot is affine in tau, so this is
+    the one row ``c_j F_j(0) <= c . h - sum_{i<j} c_i F_i*(0) - sum_{i>j} c_i h_i``. The
+    initial guess of each first input is h_j, feasible by Theorem 1. Each solution is
+    passed on: the later subsystems' assumed trajectories are rebuilt with it.
+
+    When a row cannot be met inside the bounds (|h_j| > tau_max), the bound that violates
+    it least replaces it and the step is marked ``relaxed``.
+    """
+
+    name = "mdmpc"
+    sequential = True
+    uses_contraction = True
+
+    def __init__(self, vehicle: Vehicle, reference: Reference, law: LyapunovDesign,
+                 horizon: int = 5, backend: str | QPBackend = "osqp",
+                 settings: SQPSettings | None = None) -> None:
+        super().__init__(vehicle, reference, horizon, backend, settings, safe_law=law)
+
+    def _solve_all(self, t, x, times, x_ref, probs, max_iter):
+        horizon = times.size - 1
+        h = np.asarray(self.law.law(t, x), dtype=np.float64)
+        c, _ = self.law.vdot_coefficients(t, x)
+        tau_d = self.reference.forces(times[:-1])
+        tau_hat = self.tau_hat.copy()
+        first = h.copy()  # first inputs: solved ones replace h as the sequence advances
+        limit = self.vehicle.force_limit
+        subs, failures, any_relaxed = [], [], False
+        self.last_assumed_states = []
+        self.last_contraction = []
+        for prob in probs:
+            i = prob.sub.input
+            X_hat = self.vehicle.rollout(x, tau_hat)
+            self.last_assumed_states.append(X_hat)
+            bound = float(c @ h - c @ first + c[i] * first[i])  # (18d)-(20d)
+            G, g, relaxed = self.contraction_row(c[i], bound, limit, horizon)
+            U0 = tau_hat[:, i:i + 1].copy()
+            U0[0, 0] = np.clip(h[i], -limit, limit)
+            F, elapsed, result = self._solve(prob, x, x_ref, tau_hat, X_hat,
+                                             tau_d[:, i:i + 1], G, g, U0, max_iter)
+            any_relaxed |= relaxed
+            subs.append(self._stats(prob, result, elapsed, relaxed))
+            self.last_contraction.append((float(c[i]), bound, relaxed))
+            if F is None:
+                failures.append(self._reason(result))
+                F = np.clip(U0[:, 0], -limit, limit)
+            tau_hat[:, i] = F
+            first[i] = F[0]
+        return tau_hat, subs, failures, any_relaxed
+
+    @staticmethod
+    def contraction_row(c_i: float, bound: float, limit: float, horizon: int):
+        """The row ``c_i F(0) <= bound``, relaxed to the least violation inside ``|F| <= limit``."""
+        G = np.zeros((1, horizon))
+        if abs(c_i) < CONTRACTION_DEGENERATE:
+            return G, np.array([max(bound, 0.0) + 1.0]), bound < 0.0
+        G[0, 0] = 1.0
+        if c_i > 0:
+            value = bound / c_i
+            relaxed = value < -limit
+            return G, np.array([max(value, -limit)]), relaxed
+        # c_i < 0: c_i F <= bound  <=>  F >= bound / c_i, i.e. -F <= -bound / c_i
+        G[0, 0] = -1.0
+        value = bound / c_i
+        relaxed = value > limit
+        return G, np.array([-min(value, limit)]), relaxed
+
+
+class RDMPC(MDMPC):
+    """Algorithm 3: mDMPC whose i_SQP,max (and optionally N) follows the processing time.
+
+    Step 8: if t_proc > t_max then i_SQP,max -= Delta i_1; else if t_proc < alpha t_max
+    then i_SQP,max += Delta i_2 (never below 1). With ``adapt_horizon``, N shrinks by one
+    (not below ``min_horizon``) while i_SQP,max is at 1 and the budget is exceeded, and
+    grows back to the nominal N before i_SQP,max rises.
+    """
+
+    name = "rdmpc"
+
+    def __init__(self, vehicle: Vehicle, reference: Reference, law: LyapunovDesign,
+                 horizon: int = 5, backend: str | QPBackend = "osqp",
+                 settings: SQPSettings | None = None, t_max: float = 0.1,
+                 i_max: int = 500, alpha: float = 0.5, delta_i1: int = 10, delta_i2: int = 10,
+                 adapt_horizon: bool = False, min_horizon: int = 1, clock=time.perf_counter) -> None:
+        super().__init__(vehicle, reference, law, horizon, backend, settings)
+        self.t_max = positive_float(t_max, "t_max (s)")
+        self.i_max_initial = positive_int(i_max, "initial i_SQP,max")
+        if not 0.0 <= alpha < 1.0:
+            raise InvalidParameterError(f"alpha must be in [0, 1), got {alpha!r}")
+        self.alpha = float(alpha)
+        self.delta_i1 = positive_int(delta_i1, "Delta i_1")
+        self.delta_i2 = positive_int(delta_i2, "Delta i_2")
+        self.adapt_horizon = bool(adapt_horizon)
+        self.min_horizon = positive_int(min_horizon, "min_horizon")
+        if self.min_horizon > self.horizon:
+            raise InvalidParameterError(
+                f"min_horizon ({min_horizon}) must not exceed the horizon N ({horizon})")
+        self.clock = clock
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the adaptation at the initial i_SQP,max and the nominal N."""
+        super().reset()
+        self.i_max = getattr(self, "i_max_initial", 500)
+        self.current_horizon = self.horizon
+
+    def adapt(self, t_proc: float) -> None:
+        """Step 8 of Algorithm 3 for a measured processing time ``t_proc`` (s)."""
+        if t_proc > self.t_max:
+            if self.adapt_horizon and self.i_max == 1 and self.current_horizon > self.min_horizon:
+                self.current_horizon -= 1
+            self.i_max = max(1, self.i_max - self.delta_i1)
+        elif t_proc < self.alpha * self.t_max:
+            if self.adapt_horizon and self.current_horizon < self.horizon:
+                self.current_horizon += 1
+            else:
+                self.i_max += self.delta_i2
+
+    def command(self, t: float, x: np.ndarray) -> Command:
+        """One mDMPC step under the i_SQP,max and N in force, then step 8."""
+        i_max, horizon = self.i_max, self.current_horizon
+        start = self.clock()
+        cmd = self._step(t, np.asarray(x, dtype=np.float64), horizon, i_max)
+        t_proc = self.clock() - start
+        self.adapt(t_proc)
+        cmd.stats.extra.update({"i_sqp_max": float(i_max), "horizon": float(horizon),
+                                "t_proc_ms": t_proc * 1e3, "t_max_ms": self.t_max * 1e3})
+        return cmd

@@ -1,0 +1,110 @@
+"""Centralized NMPC (7)/(8) in thrust space, warm-started from the shifted previous solution."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ..errors import SQPMPCError
+from ..ocp import OCP
+from ..qp import QPBackend
+from ..sqp import SQPResult, SQPSettings, SQPSolver
+from ..validation import positive_int
+from ..vehicle import LyapunovDesign, Reference, Vehicle
+from .base import OK, Command, SafeCommand, StepStats, SubproblemStats, fallback, shift
+
+
+def subproblem_stats(name: str, result: SQPResult, solve_ms: float, relaxed: bool = False):
+    """Per-subproblem statistics of one SQP result."""
+    return SubproblemStats(name, solve_ms, result.sqp_iterations, result.qp_iterations_total,
+                           result.status.value, result.flops["measured"],
+                           result.flops["a_priori"], relaxed)
+
+
+def controller_settings(settings: SQPSettings | None) -> SQPSettings:
+    """SQP settings for closed-loop use: the status is recorded instead of warned."""
+    return replace(settings or SQPSettings(), warn=False)
+
+
+class NMPC:
+    """Centralized NMPC: four thrusts a stage, |u_i| <= thrust limit, tau = B u in (5).
+
+    Parameters
+    ----------
+    vehicle, reference
+        The model and the desired trajectory.
+    horizon : int
+        N (the paper's 5).
+    backend : str or QPBackend
+        QP backend of the SQP engine.
+    settings : SQPSettings
+        SQP loop settings.
+    safe_law : LyapunovDesign, optional
+        Auxiliary law for the safe command when a solve fails.
+    """
+
+    name = "nmpc"
+
+    def __init__(self, vehicle: Vehicle, reference: Reference, horizon: int = 5,
+                 backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
+                 safe_law: LyapunovDesign | None = None) -> None:
+        self.horizon = positive_int(horizon, "horizon N")
+        self.vehicle = vehicle
+        self.reference = reference
+        n = vehicle.n_thrusters
+        self.ocp = OCP(vehicle.thrust_dynamics(), self.horizon, vehicle.Q,
+                       vehicle.r_weight * np.eye(n), vehicle.P,
+                       -vehicle.thrust_limit, vehicle.thrust_limit)
+        self.solver = SQPSolver(self.ocp, backend, controller_settings(settings))
+        self.safe = SafeCommand(vehicle, safe_law)
+        self._steps = np.arange(self.horizon + 1) * vehicle.dt
+        self._U: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Drop the warm start."""
+        self._U = None
+
+    def initial_guess(self, t: float) -> np.ndarray:
+        """B+ tau_d along the horizon, clipped: the thrusts that hold the reference."""
+        tau_d = self.reference.forces(t + self._steps[:-1])
+        return self.safe.clip(self.vehicle.allocate(tau_d))
+
+    def plan(self, t: float, x: np.ndarray, U0: np.ndarray | None = None) -> SQPResult:
+        """Solve (8) at time ``t`` from state ``x``; ``U0`` defaults to the warm start."""
+        if U0 is None:
+            U0 = self.initial_guess(t) if self._U is None else shift(self._U)
+        x_ref = self.reference.states(t + self._steps, x)
+        return self.solver.solve(np.asarray(x, dtype=np.float64), x_ref, U0=U0, check=False)
+
+    def command(self, t: float, x: np.ndarray) -> Command:
+        """First thrusts of the optimal sequence, or the safe command on failure."""
+        start = time.perf_counter()
+        warm = self.initial_guess(t) if self._U is None else shift(self._U)
+        try:
+            result = self.plan(t, x, warm)
+        except SQPMPCError:
+            result = None
+        elapsed = (time.perf_counter() - start) * 1e3
+        if result is not None and result.status.usable and self.safe.valid(result.U[0]):
+            self._U = result.U
+            thrusts, status = result.U[0], OK
+        else:
+            reason = "backend_error" if result is None else result.status.value
+            thrusts, status = self._safe_thrusts(t, x, warm)
+            status = fallback(reason)
+        subs = () if result is None else (subproblem_stats("centralized", result, elapsed),)
+        stats = StepStats(status=status, solve_ms=(time.perf_counter() - start) * 1e3,
+                          sqp_iter=sum(s.sqp_iter for s in subs),
+                          qp_iter=sum(s.qp_iter for s in subs),
+                          flops_measured=sum(s.flops_measured for s in subs),
+                          flops_a_priori=sum(s.flops_a_priori for s in subs), subproblems=subs)
+        return self.safe.command(thrusts, stats)
+
+    def _safe_thrusts(self, t, x, warm):
+        if self._U is not None and self.safe.valid(warm[0]):
+            self._U = warm
+            return warm[0], None
+        self._U = None
+        return self.safe.auxiliary(t, x), None

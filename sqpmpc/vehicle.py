@@ -1,0 +1,93 @@
+"""What the controllers ask of a vehicle, a reference and an auxiliary law.
+
+The engine never imports a model: the vehicle package supplies objects with these
+methods (see :mod:`models.falcon` for the Falcon AUV).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .dynamics import DiscreteDynamics
+
+
+@dataclass(frozen=True)
+class Subsystem:
+    """One block of a distributed controller: its states and its one generalized input."""
+
+    name: str
+    states: tuple[int, ...]  #: indices into the full state
+    input: int  #: index into the generalized thrust
+
+
+class Vehicle(Protocol):
+    """A vehicle with generalized thrusts allocated to thrusters.
+
+    Subsystem dynamics take per-stage parameters ``[x_hat_k (nx), tau_hat_k (n_force)]``:
+    the assumed full state and generalized thrust, of which the subsystem's own entries
+    are ignored.
+    """
+
+    nx: int
+    n_force: int
+    n_thrusters: int
+    dt: float  #: sampling period (s)
+    thrust_limit: float  #: |u_i| <= thrust_limit (N)
+    force_limit: float  #: |tau_j| <= force_limit in the distributed problems, (12) (N)
+    subsystems: tuple[Subsystem, ...]
+    Q: np.ndarray  #: stage weight of (8)
+    P: np.ndarray  #: terminal weight of (8)
+    r_weight: float  #: weight on each input, R = r_weight I
+
+    def allocate(self, tau: np.ndarray) -> np.ndarray:
+        """Thrusts from a generalized thrust, u = B+ tau (11)."""
+        ...
+
+    def generalize(self, thrusts: np.ndarray) -> np.ndarray:
+        """Generalized thrust from thrusts, tau = B u."""
+        ...
+
+    def thrust_dynamics(self) -> DiscreteDynamics:
+        """The whole vehicle with the thrusts as inputs (the centralized problem (7))."""
+        ...
+
+    def subsystem_dynamics(self, subsystem: Subsystem) -> DiscreteDynamics:
+        """One subsystem with its generalized input, (13b)-(15b)."""
+        ...
+
+    def rollout(self, x0: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """States ``(N + 1, nx)`` under generalized thrusts ``tau (N, n_force)``."""
+        ...
+
+
+class Reference(Protocol):
+    """A desired state trajectory and the generalized thrust that keeps the vehicle on it."""
+
+    name: str
+
+    def states(self, t: np.ndarray, x_now: np.ndarray | None = None) -> np.ndarray:
+        """x_d at times ``t``, shape (len, nx); angles on the branch nearest ``x_now``."""
+        ...
+
+    def forces(self, t: np.ndarray) -> np.ndarray:
+        """tau_d at times ``t``, shape (len, n_force), as (17)."""
+        ...
+
+
+class LyapunovDesign(Protocol):
+    """An auxiliary stabilizing law h and its Lyapunov function V, as Theorem 2 needs."""
+
+    def law(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The generalized thrust of the auxiliary law."""
+        ...
+
+    def value(self, t: float, x: np.ndarray) -> float:
+        """V(x)."""
+        ...
+
+    def vdot_coefficients(self, t: float, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(c, d)`` with Vdot(x, tau) = c . tau + d."""
+        ...
