@@ -23,6 +23,8 @@ from .validation import positive_float, positive_int
 
 #: Feasibility tolerance of the general rows G U <= g at the initial guess.
 FEASIBILITY_TOL = 1e-9
+#: A predicted decrease grad . d below this fraction of the cost is rounding: stop.
+DECREASE_RTOL = 1e-13
 
 
 class SQPStatus(Enum):
@@ -56,8 +58,8 @@ class SQPSettings:
     """Settings of the SQP loop."""
 
     max_iter: int = 50  #: i_SQP,max, the exact cap on SQP iterations (QP solves)
-    kkt_tol: float = 1e-8  #: stationarity tolerance, relative to max(1, cost)
-    step_tol: float = 1e-9  #: minimal step, in units of each input's bound range
+    kkt_tol: float = 1e-6  #: stationarity tolerance, relative to max(1, cost)
+    step_tol: float = 1e-6  #: minimal step, in units of each input's half bound range
     armijo: float = 1e-4  #: sufficient-decrease constant of the line search
     backtrack: float = 0.5  #: step-length reduction factor
     min_alpha: float = 1e-8  #: smallest step length tried
@@ -197,6 +199,11 @@ class SQPSolver:
             t0 = time.perf_counter()
             d = (dz * scale).reshape(N, nu)
             slope = float(grad @ d.ravel())
+            if feasible and -slope <= DECREASE_RTOL * max(1.0, abs(J)):
+                t_ls += time.perf_counter() - t0
+                status = SQPStatus.MINIMAL_STEP
+                message = f"predicted decrease {-slope:.2e} below rounding after {iteration} QPs"
+                break
             alpha = 1.0
             accepted = False
             while alpha >= s.min_alpha:

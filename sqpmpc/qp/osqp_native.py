@@ -14,7 +14,8 @@ from .base import QPSolution, QPStatus
 _STATUS = {
     "solved": QPStatus.SOLVED,
     "solved inaccurate": QPStatus.INACCURATE,
-    "maximum iterations reached": QPStatus.MAX_ITERATIONS,
+    # The last ADMM iterate is still a usable step: the line search checks it.
+    "maximum iterations reached": QPStatus.INACCURATE,
     "primal infeasible": QPStatus.INFEASIBLE,
     "primal infeasible inaccurate": QPStatus.INFEASIBLE,
     "dual infeasible": QPStatus.FAILED,
@@ -26,10 +27,12 @@ _STATUS = {
 class OSQPSettings:
     """The OSQP settings this project exposes."""
 
-    eps_abs: float = 1e-7  #: absolute tolerance
-    eps_rel: float = 1e-7  #: relative tolerance
+    eps_abs: float = 1e-6  #: absolute tolerance
+    eps_rel: float = 1e-6  #: relative tolerance
     max_iter: int = 4000  #: ADMM iteration cap
-    polishing: bool = True  #: active-set polishing of the ADMM solution
+    #: active-set polishing of the ADMM solution; off by default: it costs a third of
+    #: the step time on the Falcon problems and the SQP iterations refine the step anyway
+    polishing: bool = False
     adaptive_rho: bool = True  #: rho adaptation
     scaling: int = 10  #: Ruiz equilibration passes
 

@@ -1,0 +1,159 @@
+"""The ``sqpmpc`` command: the one place that wires the engine, the models and the studies."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SQPMPCError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit status 2."""
+
+    def error(self, message: str):  # noqa: D102
+        sys.stderr.write(f"sqpmpc: error: {message} (see sqpmpc {self.prog.split()[-1]} --help)\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _vector(n: int, what: str):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{what} must be {n} comma-separated numbers, got {text!r}") from None
+        if len(values) != n or not all(np.isfinite(values)):
+            raise argparse.ArgumentTypeError(
+                f"{what} must be {n} finite comma-separated numbers, got {text!r}")
+        return values
+    return parse
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    from experiments.runs import DISTURBANCES, RunConfig
+    from sqpmpc.controllers import CONTROLLERS
+
+    d = RunConfig()
+    p.add_argument("--trajectory", default=d.trajectory,
+                   help="sine (Case I), eight (Case II), circle or spline (default: %(default)s)")
+    p.add_argument("--controller", default=d.controller, choices=CONTROLLERS)
+    p.add_argument("--steps", type=int, default=d.steps, help="closed-loop steps (default: 300)")
+    p.add_argument("--horizon", type=int, default=d.horizon, help="prediction horizon N (default: 5)")
+    p.add_argument("--plant-error", type=float, default=d.plant_error,
+                   help="hydrodynamic error of the plant, a fraction (0.2 = 20%%)")
+    p.add_argument("--disturbance", default=d.disturbance, choices=DISTURBANCES)
+    p.add_argument("--disturbance-scale", type=float, default=d.disturbance_scale)
+    p.add_argument("--initial-state", type=_vector(6, "--initial-state x,y,psi,u,v,r"),
+                   default=d.initial_state, help="x,y,psi,u,v,r (default: 0.5,0,0,0,0,0)")
+    p.add_argument("--backend", default=d.backend, help="QP backend (default: native osqp)")
+    p.add_argument("--delayed-neighbours", action="store_true",
+                   help="DMPC with mismatched (previous-step) assumed trajectories")
+    p.add_argument("--time-budget", type=float, default=d.time_budget,
+                   help="rDMPC t_max in seconds (default: 0.1)")
+    p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
+    p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
+
+
+def _simulate(args) -> int:
+    from tqdm import tqdm
+
+    from experiments.runs import RunConfig, run_and_write
+
+    config = RunConfig(controller=args.controller, trajectory=args.trajectory, steps=args.steps,
+                       horizon=args.horizon, plant_error=args.plant_error,
+                       disturbance=args.disturbance, disturbance_scale=args.disturbance_scale,
+                       initial_state=args.initial_state, backend=args.backend,
+                       delayed_neighbours=args.delayed_neighbours, time_budget=args.time_budget,
+                       adapt_horizon=args.adapt_horizon, method=args.method)
+    with tqdm(total=config.steps, desc=f"{config.controller} {config.trajectory}",
+              disable=args.quiet, file=sys.stderr) as bar:
+        summary = run_and_write(config, Path(args.out), progress=bar.update)
+    if not args.quiet:
+        print(f"{config.controller} on {config.trajectory}: position RMSE "
+              f"{summary['position_rmse']:.4f} m, mean error over the last 10 s "
+              f"{summary['mean_position_error_last_10s']:.4f} m, median solve "
+              f"{summary['solve_ms']['median']:.3f} ms -> {args.out}")
+    return 0
+
+
+def _solve(args) -> int:
+    from experiments.single_solve import solve_once
+
+    out = solve_once(args.trajectory, args.time, args.state, args.horizon, args.backend,
+                     args.max_sqp_iter)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"status {out['status']}, cost {out['cost']:.6g}, {out['sqp_iter']} SQP "
+              f"iterations, {out['solve_ms']:.3f} ms; first thrusts {out['U'][0]}")
+    return 0
+
+
+def _paper(args) -> int:
+    from experiments.paper import reproduce
+
+    reproduce(Path(args.out), quick=args.quick, progress=not args.quiet)
+    return 0
+
+
+def _bench(args) -> int:
+    from experiments.bench import run_benchmarks
+
+    run_benchmarks(Path(args.out), quick=args.quick)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = _Parser(prog="sqpmpc", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("simulate", help="one closed-loop run, written to --out")
+    _add_run_options(p)
+    p.add_argument("--out", required=True, help="result folder")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_simulate)
+
+    p = sub.add_parser("solve", help="one centralized NMPC solve")
+    p.add_argument("--trajectory", default="sine")
+    p.add_argument("--time", type=float, default=0.0, help="T (s): stage k tracks x_d(T + k delta)")
+    p.add_argument("--state", type=_vector(6, "--state x,y,psi,u,v,r"),
+                   default=(0.5, 0.0, 0.0, 0.0, 0.0, 0.0))
+    p.add_argument("--horizon", type=int, default=5)
+    p.add_argument("--backend", default="osqp")
+    p.add_argument("--max-sqp-iter", type=int, default=50)
+    p.add_argument("--json", action="store_true", help="print the solution as JSON")
+    p.set_defaults(func=_solve)
+
+    p = sub.add_parser("paper", help="reproduce Section 5 of the paper: figures and report.md")
+    p.add_argument("--out", default="results")
+    p.add_argument("--quick", action="store_true", help="fewer steps and horizons (CI)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_paper)
+
+    p = sub.add_parser("bench", help="benchmarks against CasADi + IPOPT and across N and backends")
+    p.add_argument("--out", default="bench-results")
+    p.add_argument("--quick", action="store_true")
+    p.set_defaults(func=_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; errors of the package print one line to stderr and exit with status 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SQPMPCError as exc:
+        sys.stderr.write(f"sqpmpc: error: {exc}\n")
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

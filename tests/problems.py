@@ -1,0 +1,42 @@
+"""Shared problems of the test suite."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from experiments.single_solve import falcon_centralized_ocp
+from models.falcon import FALCON, FalconReference, FalconVehicle
+from models.trajectories import trajectory_by_name
+
+X0_PAPER = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
+class LinearDynamics:
+    """x_{k+1} = A x_k + B u_k, for closed-form comparisons (no compiled code)."""
+
+    n_params = 0
+
+    def __init__(self, A, B):
+        self.A, self.B = np.asarray(A, float), np.asarray(B, float)
+        self.nx, self.nu = self.B.shape
+
+    def rollout(self, x0, U, params):
+        X = np.empty((U.shape[0] + 1, self.nx))
+        X[0] = x0
+        for k in range(U.shape[0]):
+            X[k + 1] = self.A @ X[k] + self.B @ U[k]
+        return X
+
+    def linearize(self, x0, U, params):
+        N = U.shape[0]
+        return (self.rollout(x0, U, params), np.repeat(self.A[None], N, axis=0),
+                np.repeat(self.B[None], N, axis=0))
+
+
+def falcon_instance(trajectory="sine", horizon=5, t=0.0, x0=X0_PAPER):
+    """The centralized Falcon OCP and its data at time ``t``."""
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name(trajectory), FALCON, duration=60.0)
+    ocp = falcon_centralized_ocp(horizon, vehicle)
+    times = t + np.arange(horizon + 1) * vehicle.dt
+    return ocp, np.asarray(x0, float), reference.states(times, np.asarray(x0, float))

@@ -1,0 +1,67 @@
+"""Reference augmentation (6), reference thrust (17), Assumption 1 (issue 2, item 2)."""
+
+import numpy as np
+import pytest
+
+from models.falcon import FALCON, FalconReference, continuous, rotation
+from models.trajectories import Circle, ClosedSpline, Lissajous, Sinusoid
+from sqpmpc.errors import TrajectoryError
+
+TRAJECTORIES = [Sinusoid(), Lissajous(), Circle(), Circle(radius=1.5, rate=-0.3),
+                ClosedSpline([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1]])]
+T = np.linspace(0.0, 40.0, 801)
+
+
+@pytest.mark.parametrize("traj", TRAJECTORIES, ids=lambda t: t.name)
+def test_analytic_derivatives_match_differences(traj):
+    h = 1e-5
+    D = traj.derivatives(T)
+    for j in range(3):
+        fd = (traj.derivatives(T + h)[j] - traj.derivatives(T - h)[j]) / (2 * h)
+        np.testing.assert_allclose(D[j + 1], fd, atol=1e-6 * max(1, np.abs(D[j + 1]).max()))
+
+
+@pytest.mark.parametrize("traj", TRAJECTORIES, ids=lambda t: t.name)
+def test_augmented_reference_satisfies_kinematics(traj):
+    ref = FalconReference(traj, FALCON, duration=40.0)
+    a = ref.augment(T)
+    x_d = a["x_d"]
+    for k in range(0, T.size, 7):
+        eta_dot = rotation(x_d[k, 2]) @ x_d[k, 3:6]
+        np.testing.assert_allclose(eta_dot, a["eta_d_dot"][k], atol=1e-9)
+    # psi_d is continuous and its derivative is r_d.
+    h = 1e-6
+    dpsi = (ref.augment(T + h)["x_d"][:, 2] - ref.augment(T - h)["x_d"][:, 2]) / (2 * h)
+    np.testing.assert_allclose(dpsi, x_d[:, 5], atol=1e-5)
+    assert np.max(np.abs(np.diff(x_d[:, 2]))) < 0.5
+
+
+def test_eight_heading_is_unwrapped_through_pi():
+    ref = FalconReference(Lissajous(), FALCON, duration=60.0)
+    psi = ref.states(np.linspace(0, 50.3, 5000))[:, 2]
+    assert np.ptp(psi) > np.pi  # it turns through +-pi ...
+    assert np.max(np.abs(np.diff(psi))) < 0.05  # ... without jumps
+
+
+@pytest.mark.parametrize("traj", TRAJECTORIES, ids=lambda t: t.name)
+def test_reference_thrust_reproduces_reference_acceleration(traj):
+    ref = FalconReference(traj, FALCON, duration=40.0)
+    a = ref.augment(T)
+    tau_d = ref.forces(T)
+    for k in range(0, T.size, 11):
+        nu_dot = continuous(a["x_d"][k], tau_d[k], FALCON)[3:]
+        np.testing.assert_allclose(nu_dot, a["nu_d_dot"][k], atol=1e-9)
+
+
+def test_stopping_trajectory_violates_assumption_1():
+    with pytest.raises(TrajectoryError, match="Assumption 1"):
+        FalconReference(Sinusoid(speed=0.0), FALCON, duration=20.0)
+    with pytest.raises(TrajectoryError, match="speed"):
+        FalconReference(Lissajous(frequency_x=0.5, frequency_y=0.5), FALCON, duration=20.0)
+
+
+def test_heading_aligned_to_vehicle_branch():
+    ref = FalconReference(Lissajous(), FALCON)
+    x_now = np.array([0, 0, 2.68 - 4 * np.pi, 0, 0, 0])
+    psi = ref.states(np.array([0.0, 0.1]), x_now)[:, 2]
+    assert abs(psi[0] - x_now[2]) < np.pi

@@ -1,0 +1,239 @@
+"""The SQP engine: condensing, closed forms, an independent NLP solver, backends (issue 3)."""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from sqpmpc import OCP, SQPSettings, SQPSolver, SQPStatus, solve
+from sqpmpc.condensing import condense, cost
+from sqpmpc.errors import DimensionError, InvalidParameterError, UnknownNameError
+from sqpmpc.flops import a_priori_ip_iterations, qp_flops, sqp_flops
+from sqpmpc.qp import OSQPBackend, OSQPSettings, available_backends, make_backend
+
+from .problems import LinearDynamics, falcon_instance
+
+TIGHT = SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False)
+
+
+def accurate_osqp():
+    """Native OSQP with polishing and tight tolerances, for the accuracy comparisons."""
+    return OSQPBackend(OSQPSettings(eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=20000))
+
+
+def _falcon_cost(ocp, x0, x_ref, U):
+    X = ocp.dynamics.rollout(x0, U, np.zeros((ocp.horizon, 9)))
+    return cost(X, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
+
+
+def test_condensed_gradient_matches_finite_differences():
+    ocp, x0, x_ref = falcon_instance("eight", horizon=4, t=2.0)
+    rng = np.random.default_rng(1)
+    U = rng.uniform(-300, 300, (4, 4))
+    X, A, Bm = ocp.dynamics.linearize(x0, U, np.zeros((4, 9)))
+    J, g, H = condense(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
+    assert J == pytest.approx(_falcon_cost(ocp, x0, x_ref, U), rel=1e-14)
+    h = 1e-3
+    fd = np.empty(16)
+    for i in range(16):
+        E = np.zeros(16)
+        E[i] = h
+        fd[i] = (_falcon_cost(ocp, x0, x_ref, U + E.reshape(4, 4))
+                 - _falcon_cost(ocp, x0, x_ref, U - E.reshape(4, 4))) / (2 * h)
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-8 * np.abs(g).max())
+    # Gauss-Newton Hessian = 2 (S^T W S + R) with S = dX/dU by differences of the rollout.
+    S = np.empty((5 * 6, 16))
+    for i in range(16):
+        E = np.zeros(16)
+        E[i] = h
+        Xp = ocp.dynamics.rollout(x0, U + E.reshape(4, 4), np.zeros((4, 9)))
+        Xm = ocp.dynamics.rollout(x0, U - E.reshape(4, 4), np.zeros((4, 9)))
+        S[:, i] = ((Xp - Xm) / (2 * h)).ravel()
+    W = np.zeros((30, 30))
+    for k in range(5):
+        W[6 * k:6 * k + 6, 6 * k:6 * k + 6] = ocp.stage_weights[k]
+    H_fd = 2 * (S.T @ W @ S + np.kron(np.eye(4), ocp.R))
+    np.testing.assert_allclose(H, H_fd, rtol=1e-5, atol=1e-9 * np.abs(H).max())
+
+
+def test_condensed_hessian_is_the_exact_hessian_of_an_lq_problem():
+    dyn = LinearDynamics([[1, 0.1], [0, 1]], [[0.005], [0.1]])
+    ocp = OCP(dyn, 6, [10, 1], [0.1], [20, 2], -np.inf, np.inf)
+    U = np.linspace(-1, 1, 6).reshape(6, 1)
+    x0, x_ref = np.array([1.0, 0.0]), np.zeros((7, 2))
+    X, A, Bm = dyn.linearize(x0, U, None)
+    _, g, H = condense(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
+
+    def J(u):
+        Uu = u.reshape(6, 1)
+        return cost(dyn.rollout(x0, Uu, None), Uu, x_ref, np.zeros_like(Uu), ocp.stage_weights, ocp.R)
+
+    h = 1e-4
+    H_fd = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            ei, ej = np.eye(6)[i] * h, np.eye(6)[j] * h
+            u = U.ravel()
+            H_fd[i, j] = (J(u + ei + ej) - J(u + ei - ej) - J(u - ei + ej) + J(u - ei - ej)) / (4 * h * h)
+    np.testing.assert_allclose(H, H_fd, rtol=1e-5)
+
+
+def test_lq_problem_is_solved_in_one_iteration_to_the_normal_equations():
+    dyn = LinearDynamics([[1, 0.1], [0, 0.95]], [[0.0], [0.1]])
+    N = 8
+    ocp = OCP(dyn, N, np.diag([5.0, 1.0]), [[0.5]], np.diag([10.0, 2.0]), -1e3, 1e3)
+    x0 = np.array([1.0, -0.5])
+    x_ref = np.tile([0.2, 0.0], (N + 1, 1))
+    result = solve(ocp, x0, x_ref, backend=accurate_osqp(), settings=TIGHT)
+    # Closed form: min ||S U + c - r||_W^2 + ||U||_R^2  =>  (S^T W S + R) U = S^T W (r - c)
+    S = np.zeros(((N + 1) * 2, N))
+    c = np.zeros((N + 1) * 2)
+    x = x0.copy()
+    c[:2] = x
+    for k in range(N):
+        x = dyn.A @ x
+        c[2 * (k + 1):2 * (k + 2)] = x
+        for j in range(k + 1):
+            S[2 * (k + 1):2 * (k + 2), j] = (np.linalg.matrix_power(dyn.A, k - j) @ dyn.B)[:, 0]
+    W = np.zeros(((N + 1) * 2,) * 2)
+    for k in range(N + 1):
+        W[2 * k:2 * k + 2, 2 * k:2 * k + 2] = ocp.stage_weights[k]
+    U_star = np.linalg.solve(S.T @ W @ S + 0.5 * np.eye(N), S.T @ W @ (x_ref.ravel() - c))
+    np.testing.assert_allclose(result.U.ravel(), U_star, rtol=1e-6, atol=1e-7)
+    # One QP gives the solution; the second only confirms stationarity.
+    assert result.status.converged
+    assert result.sqp_iterations <= 2
+    first = solve(ocp, x0, x_ref, backend=accurate_osqp(), settings=SQPSettings(max_iter=1, warn=False))
+    np.testing.assert_allclose(first.U.ravel(), U_star, rtol=1e-6, atol=1e-7)
+
+
+def _slsqp(ocp, x0, x_ref, U0):
+    """The same discretized problem, solved by scipy's SLSQP in units of 500 N."""
+    N = ocp.horizon
+    s = 500.0
+
+    def f(z):
+        U = z.reshape(N, 4) * s
+        X, A, Bm = ocp.dynamics.linearize(x0, U, np.zeros((N, 9)))
+        J, g, _ = condense(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
+        return J, g * s
+
+    res = minimize(f, U0.ravel() / s, jac=True, method="SLSQP", bounds=[(-1, 1)] * (4 * N),
+                   options={"ftol": 1e-14, "maxiter": 2000})
+    return res.fun
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 5, 10])
+@pytest.mark.parametrize("case", ["near", "far"])
+def test_cost_matches_an_independent_nlp_solver(horizon, case):
+    rng = np.random.default_rng(horizon + (0 if case == "near" else 100))
+    for trial in range(3):
+        trajectory = ["sine", "eight"][trial % 2]
+        t = rng.uniform(0, 20)
+        ocp, _, _ = falcon_instance(trajectory, horizon, t)
+        from models.falcon import FALCON, FalconReference
+        from models.trajectories import trajectory_by_name
+        ref = FalconReference(trajectory_by_name(trajectory), FALCON)
+        x_d = ref.states(np.array([t]))[0]
+        spread = [0.05, 0.05, 0.05, 0.05, 0.02, 0.02] if case == "near" else [1.5, 1.5, 1.0, 0.5, 0.3, 0.3]
+        x0 = x_d + rng.uniform(-1, 1, 6) * spread
+        x_ref = ref.states(t + np.arange(horizon + 1) * 0.1, x0)
+        U0 = np.zeros((horizon, 4))
+        ours = solve(ocp, x0, x_ref, U0=U0, backend=accurate_osqp(), settings=TIGHT)
+        theirs = _slsqp(ocp, x0, x_ref, U0)
+        assert ours.status.converged
+        assert ours.cost <= theirs * (1 + 1e-6) + 1e-9
+        if case == "far" and horizon >= 5:  # bounds active at the solution
+            assert np.max(np.abs(ours.U)) == pytest.approx(500.0)
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "proxqp", "daqp", "piqp", "quadprog", "highs",
+                                     "qpsolvers:osqp"])
+def test_backends_agree_with_native_osqp(backend):
+    if backend not in available_backends():
+        pytest.skip(f"{backend} not installed")
+    ocp, x0, x_ref = falcon_instance("eight", 5, 3.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    ref = solve(ocp, x0, x_ref, backend=accurate_osqp(), settings=TIGHT)
+    other = solve(ocp, x0, x_ref, backend=backend, settings=TIGHT)
+    tol = {"qpsolvers:osqp": 1e-4, "highs": 1e-5}.get(backend, 1e-6)
+    # Near the optimum a backend's rounding may stall the line search: usable, not failed.
+    assert other.status.usable
+    assert other.cost == pytest.approx(ref.cost, rel=tol)
+    np.testing.assert_allclose(other.U, ref.U, atol=500 * tol * 10)
+
+
+def test_iteration_cap_is_exact():
+    ocp, x0, x_ref = falcon_instance("eight", 10, 0.0)
+    for cap in (1, 2, 3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = solve(ocp, x0, x_ref, settings=SQPSettings(max_iter=cap, kkt_tol=1e-14, step_tol=1e-14))
+        assert r.sqp_iterations == cap
+        assert len(r.qp_iterations) == cap
+        assert r.status is SQPStatus.MAX_ITERATIONS
+
+
+def test_non_convergence_is_a_status_and_a_warning():
+    ocp, x0, x_ref = falcon_instance("eight", 10, 0.0)
+    with pytest.warns(UserWarning, match="did not converge"):
+        r = solve(ocp, x0, x_ref, settings=SQPSettings(max_iter=1, kkt_tol=1e-14))
+    assert r.status is SQPStatus.MAX_ITERATIONS
+    assert np.all(np.isfinite(r.U)) and np.max(np.abs(r.U)) <= 500.0
+
+
+def test_osqp_workspace_is_set_up_once_and_updated():
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    solver = SQPSolver(ocp, "osqp", TIGHT)
+    for t in range(5):
+        solver.solve(x0 + 0.01 * t, x_ref)
+    assert isinstance(solver.backend, OSQPBackend)
+    assert solver.backend.setups == 1
+
+
+def test_flops_model_by_hand_for_twenty_decision_variables():
+    # (9) with N m = 20: i_IP (2/3 * 8000 + 2 * 400) = i_IP * 6133.33...
+    assert qp_flops(20, 7) == pytest.approx(7 * (16000 / 3 + 800))
+    i_ip = np.sqrt(20) * np.log(1e6)
+    assert a_priori_ip_iterations(20, 1e-6) == pytest.approx(i_ip)
+    measured, a_priori = sqp_flops(20, [10, 5, 3], 1e-6)
+    assert measured == pytest.approx(18 * (16000 / 3 + 800))
+    assert a_priori == pytest.approx(3 * i_ip * (16000 / 3 + 800))
+
+
+def test_result_reports_flops_of_its_own_iterations():
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    r = solve(ocp, x0, x_ref, settings=TIGHT)
+    assert r.flops["measured"] == pytest.approx(sqp_flops(20, r.qp_iterations, 1e-6)[0])
+    assert set(r.timings) == {"linearize", "qp", "line_search", "total"}
+
+
+def test_unknown_backend_lists_the_installed_ones():
+    with pytest.raises(UnknownNameError, match="installed: osqp"):
+        make_backend("nosuchsolver")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"horizon": 0}, "horizon"),
+    ({"R": [[0.0]]}, "positive definite"),
+    ({"Q": [[1.0, 2.0], [0.0, 1.0]]}, "symmetric"),
+    ({"Q": [-1.0, 1.0]}, "semidefinite"),
+    ({"lb": 1.0, "ub": -1.0}, "lb must not exceed ub"),
+    ({"Q": [1.0, 2.0, 3.0]}, "shape"),
+])
+def test_ocp_rejects_bad_structure(kwargs, match):
+    args = {"dynamics": LinearDynamics(np.eye(2), [[0.0], [1.0]]), "horizon": 3, "Q": [1.0, 1.0],
+            "R": [[1.0]], "P": [1.0, 1.0], "lb": -1.0, "ub": 1.0, **kwargs}
+    with pytest.raises(InvalidParameterError if "shape" not in match else DimensionError,
+                       match=match):
+        OCP(**args)
+
+
+def test_solve_rejects_bad_data():
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    with pytest.raises(DimensionError, match=r"x_ref must have shape \(6, 6\)"):
+        solve(ocp, x0, x_ref[:-1])
+    bad = x0.copy()
+    bad[0] = np.nan
+    with pytest.raises(InvalidParameterError, match="finite"):
+        solve(ocp, bad, x_ref)
