@@ -104,6 +104,7 @@ class DMPC:
         self.tau_hat: np.ndarray | None = None
         self._tau_hat_previous: np.ndarray | None = None
         self.last_assumed_states: list[np.ndarray] = []
+        self.last_solution: np.ndarray | None = None  #: tau* of the last step, (N, n_force)
 
     # -- one step ---------------------------------------------------------------------
     def _initialize(self, t: float, x: np.ndarray, horizon: int) -> None:
@@ -161,6 +162,7 @@ class DMPC:
                 thrusts = self._safe_thrusts(t, x)
                 status = fallback("thrust_limit")
             else:
+                self.last_solution = tau_star
                 self._tau_hat_previous = self.tau_hat
                 self.tau_hat = shift(tau_star)  # (16)
         elapsed = (time.perf_counter() - start) * 1e3

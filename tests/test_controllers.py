@@ -1,0 +1,128 @@
+"""The four MPC controllers in closed loop (issue 4)."""
+
+import numpy as np
+import pytest
+
+from experiments.runs import RunConfig, build_controller, run
+from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle
+from models.trajectories import trajectory_by_name
+from sqpmpc.controllers import RDMPC
+from sqpmpc.controllers.base import shift
+from sqpmpc.simulation import CONVERGED_TOL
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """All four MPC controllers on both cases, N = 5, the paper's settings."""
+    return {(c, tr): run(RunConfig(controller=c, trajectory=tr))
+            for c in ("nmpc", "dmpc", "mdmpc", "rdmpc") for tr in ("sine", "eight")}
+
+
+def test_every_controller_converges_with_horizon_five(runs):
+    for key, result in runs.items():
+        err = result.summary()["mean_position_error_last_10s"]
+        assert err < CONVERGED_TOL, f"{key}: mean error over the last 10 s {err:.4f} m"
+
+
+def test_thrusts_and_generalized_forces_within_limits(runs):
+    for (controller, _), result in runs.items():
+        assert np.all(np.isfinite(result.thrusts))
+        assert np.max(np.abs(result.thrusts)) <= 500.0
+        if controller != "nmpc":
+            assert np.max(np.abs(result.tau)) <= 318.0 * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("trajectory", ["sine", "eight"])
+def test_mdmpc_contraction_holds_at_every_unrelaxed_step(runs, trajectory):
+    result = runs[("mdmpc", trajectory)]
+    law = Backstepping(FalconReference(trajectory_by_name(trajectory), FALCON, duration=40.0))
+    checked = 0
+    for k in range(result.steps):
+        if result.status[k] != "ok":
+            continue
+        t, x = result.t[k], result.x[k]
+        bound = law.vdot(t, x, law.law(t, x))
+        # (20d): Vdot(x(0), tau(0)) <= Vdot(x(0), h(x(0))), to the QP's tolerance
+        assert law.vdot(t, x, result.tau[k]) <= bound + 1e-4 * (1 + abs(bound))
+        checked += 1
+    assert checked > 0.9 * result.steps
+    # On Case II the law asks for more than tau_max at some steps: those are relaxed.
+    assert set(result.status) <= {"ok", "relaxed"}
+
+
+def test_dmpc_assumed_trajectories_are_the_shifted_solutions():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    dmpc = build_controller(RunConfig(controller="dmpc"), vehicle, reference, law)
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    dmpc.reset()
+    dmpc.command(0.0, x)
+    for k in range(1, 4):
+        previous_hat = dmpc.tau_hat.copy()
+        x = vehicle.step(x, vehicle.generalize(vehicle.allocate(previous_hat[0])))
+        dmpc.command(k * 0.1, x)
+        # Step 3: the assumed states integrate the assumed thrusts from the measured state.
+        for X_hat in dmpc.last_assumed_states:
+            np.testing.assert_allclose(X_hat, vehicle.rollout(x, previous_hat), rtol=1e-12)
+        # (16): the new assumed thrusts are the shifted solutions of this step.
+        np.testing.assert_array_equal(dmpc.tau_hat, shift(dmpc.last_solution))
+        assert np.all(dmpc.tau_hat[-1] == dmpc.tau_hat[-2])
+
+
+def test_dmpc_with_delayed_neighbours_tracks():
+    result = run(RunConfig(controller="dmpc", trajectory="sine", delayed_neighbours=True))
+    assert result.summary()["mean_position_error_last_10s"] < CONVERGED_TOL
+
+
+class FakeClock:
+    """A clock whose every reading advances by a set processing time."""
+
+    def __init__(self):
+        self.now, self.cost = 0.0, 0.0
+
+    def __call__(self):
+        self.now += self.cost
+        return self.now
+
+
+def test_rdmpc_lowers_and_raises_the_iteration_cap():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    clock = FakeClock()
+    ctrl = RDMPC(vehicle, reference, Backstepping(reference), horizon=5, t_max=0.1, i_max=500,
+                 alpha=0.5, delta_i1=10, delta_i2=10, clock=clock)
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    clock.cost = 0.2  # over budget: down by Delta i_1 per step
+    caps = [ctrl.command(0.1 * k, x).stats.extra["i_sqp_max"] for k in range(3)]
+    assert caps == [500, 490, 480] and ctrl.i_max == 470
+    clock.cost = 0.07  # between alpha t_max and t_max: unchanged
+    ctrl.command(0.3, x)
+    assert ctrl.i_max == 470
+    clock.cost = 0.01  # below alpha t_max: up by Delta i_2
+    ctrl.command(0.4, x)
+    assert ctrl.i_max == 480
+
+
+def test_rdmpc_cap_never_drops_below_one_and_horizon_adapts():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = RDMPC(vehicle, reference, Backstepping(reference), horizon=5, i_max=15,
+                 adapt_horizon=True, min_horizon=3)
+    for _ in range(5):
+        ctrl.adapt(1.0)
+    assert ctrl.i_max == 1 and ctrl.current_horizon == 3
+    ctrl.adapt(0.0)
+    assert ctrl.current_horizon == 4 and ctrl.i_max == 1
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    cmd = ctrl.command(0.0, x)
+    assert cmd.stats.extra["horizon"] == 4 and cmd.stats.sqp_iter <= 3
+    assert np.max(np.abs(cmd.thrusts)) <= 500.0
+
+
+def test_rdmpc_with_a_binding_budget_adapts_and_converges():
+    result = run(RunConfig(controller="rdmpc", trajectory="sine", time_budget=2e-4))
+    caps = [s.extra["i_sqp_max"] for s in result.stats]
+    assert caps[0] == 500 and min(caps) < 500
+    assert np.all(np.diff(caps[:40]) <= 0)
+    assert result.summary()["mean_position_error_last_10s"] < CONVERGED_TOL

@@ -1,0 +1,53 @@
+"""`sqpmpc paper --quick`: every claim is reported, each verdict from the run's own data (issue 5)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.paper import check_claims, reproduce
+from sqpmpc.cli import main
+
+CLAIMS = {"converge_N5", "mpc_faster", "lost_stability_diverge",
+          "lost_stability_modified_converge", "distributed_faster_wallclock",
+          "distributed_faster_flops", "rdmpc_budget", "thrust_limits", "robustness", "mismatched"}
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    assert main(["paper", "--quick", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_report_covers_every_claim_with_numbers(quick):
+    claims = json.loads((quick / "claims.json").read_text())
+    assert {c["id"] for c in claims} == CLAIMS
+    report = (quick / "report.md").read_text()
+    for c in claims:
+        assert c["verdict"] in ("CONFIRMED", "NOT CONFIRMED")
+        assert c["numbers"], f"{c['id']} has a verdict without numbers"
+        assert f"## {c['id']}: {c['verdict']}" in report
+
+
+def test_verdicts_follow_from_the_written_runs(quick):
+    claims = {c["id"]: c for c in json.loads((quick / "claims.json").read_text())}
+    # Recompute two verdicts from the files on disk, not from the study's memory.
+    errors = {}
+    for summary in quick.glob("fig01-02_tracking/*/*/summary.json"):
+        s = json.loads(summary.read_text())
+        errors[(s["controller"], s["trajectory"])] = s["mean_position_error_last_10s"]
+    assert len(errors) == 10
+    expected = all(v < 0.05 for v in errors.values())
+    assert (claims["converge_N5"]["verdict"] == "CONFIRMED") == expected
+    largest = max(json.loads(p.read_text())["max_abs_thrust"] for p in quick.glob("*/*/*/summary.json"))
+    assert claims["thrust_limits"]["numbers"]["largest |u_i| over all runs (N)"] == pytest.approx(largest)
+    assert (claims["thrust_limits"]["verdict"] == "CONFIRMED") == (largest <= 500.0)
+
+
+def test_figures_are_written_in_both_formats(quick):
+    names = {p.stem for p in (quick / "figures").glob("*.png")}
+    pdfs = {p.stem for p in (quick / "figures").glob("*.pdf")}
+    assert names == pdfs and len(names) == 12  # Figs 1-12 (3-4 as two, 5 and 6 one each)
+    for run_dir in quick.glob("*/*/*/"):
+        assert (run_dir / "trajectory.csv").exists() and (run_dir / "summary.json").exists()
