@@ -59,7 +59,7 @@ class SQPSettings:
 
     max_iter: int = 50  #: i_SQP,max, the exact cap on SQP iterations (QP solves)
     kkt_tol: float = 1e-6  #: stationarity tolerance, relative to max(1, cost)
-    step_tol: float = 1e-6  #: minimal step, in units of each input's half bound range
+    step_tol: float = 1e-4  #: minimal step, in units of each input's half bound range (0.05 N of 500)
     armijo: float = 1e-4  #: sufficient-decrease constant of the line search
     backtrack: float = 0.5  #: step-length reduction factor
     min_alpha: float = 1e-8  #: smallest step length tried
@@ -220,6 +220,13 @@ class SQPSolver:
                 message = f"no sufficient decrease along QP direction {iteration} (slope {slope:.2e})"
                 break
             U, feasible = U_try, True
+            if alpha == 1.0 and step <= s.step_tol:
+                # A full step this small leaves a smaller one for the next QP: stop here
+                # rather than pay a QP to confirm it.
+                X, J = X_try, J_try
+                status = SQPStatus.MINIMAL_STEP
+                message = f"full step {step:.2e} after {iteration} QPs"
+                break
             if iteration == max_iter:
                 X, J = X_try, J_try
                 message = f"stopped at i_SQP,max = {max_iter}"

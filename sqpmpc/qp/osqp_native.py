@@ -35,6 +35,7 @@ class OSQPSettings:
     polishing: bool = False
     adaptive_rho: bool = True  #: rho adaptation
     scaling: int = 10  #: Ruiz equilibration passes
+    check_termination: int = 25  #: ADMM iterations between termination checks
 
     def __post_init__(self) -> None:
         for name in ("eps_abs", "eps_rel"):

@@ -1,0 +1,338 @@
+"""``sqpmpc bench``: measurements, not tests. Peers on the identical OCP, horizon scaling,
+QP backends, distributed against centralized, and where the time goes.
+
+Writes ``DIR/bench.json``, ``DIR/bench.md`` and plots. CasADi comes from the ``bench`` extra.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from models.falcon import FALCON, B, FalconReference, FalconVehicle, step
+from models.trajectories import trajectory_by_name
+from sqpmpc.controllers import NMPC
+from sqpmpc.qp import available_backends
+from sqpmpc.results import atomic_write
+
+from .runs import RunConfig, run
+
+X0 = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+_LAST_STATUS: dict[str, str] = {}
+
+
+def machine() -> dict:
+    """CPU, cores and package versions for the header."""
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = {}
+    for pkg in ("numpy", "scipy", "numba", "osqp", "qpsolvers", "casadi"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), **versions}
+
+
+def _stats(ms) -> dict:
+    ms = np.asarray(ms, dtype=float)
+    return {"min": float(ms.min()), "median": float(np.median(ms)),
+            "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
+
+
+def _closed_loop(solve_step, trajectory: str, steps: int, horizon: int):
+    """A closed loop around ``solve_step(t, x, U_warm) -> (U, ok)``; nominal Euler plant."""
+    reference = FalconReference(trajectory_by_name(trajectory), FALCON, steps * 0.1 + 2)
+    x = X0.copy()
+    U = np.clip(reference.forces(np.arange(horizon) * 0.1) @ np.linalg.pinv(B).T, -500, 500)
+    times, errors, failures, max_thrust = [], [], 0, 0.0
+    for k in range(steps):
+        t = k * 0.1
+        start = time.perf_counter()
+        U_new, ok = solve_step(t, x, U, reference)
+        times.append((time.perf_counter() - start) * 1e3)
+        if not ok or not np.all(np.isfinite(U_new)) or np.max(np.abs(U_new)) > 500 + 1e-6:
+            failures += 1
+            max_thrust = max(max_thrust, float(np.max(np.abs(np.nan_to_num(U_new, nan=0.0)))))
+            U_new = np.vstack([U[1:], U[-1:]])  # the shifted previous solution
+        max_thrust = max(max_thrust, float(np.max(np.abs(U_new[0]))))
+        x = step(x, B @ np.clip(U_new[0], -500, 500))
+        U = np.vstack([U_new[1:], U_new[-1:]])
+        p_d = reference.states(np.array([t + 0.1]))[0]
+        errors.append(np.hypot(x[0] - p_d[0], x[1] - p_d[1]))
+    return {"solve_ms": _stats(times), "position_rmse": float(np.sqrt(np.mean(np.square(errors)))),
+            "failures": failures, "max_abs_thrust": max_thrust}
+
+
+def engine_step(horizon: int, backend: str = "osqp"):
+    """This engine's NMPC as a ``solve_step``."""
+    vehicle = FalconVehicle()
+    cache = {}
+
+    def solve_step(t, x, U_warm, reference):
+        if "nmpc" not in cache:
+            cache["nmpc"] = NMPC(vehicle, reference, horizon, backend)
+        result = cache["nmpc"].plan(t, x, U_warm)
+        return result.U, result.status.usable
+    return solve_step
+
+
+def casadi_step(horizon: int, method: str):
+    """CasADi on the identical single-shooting OCP: ``ipopt`` or ``sqpmethod`` with OSQP."""
+    import casadi as ca
+
+    vehicle = FalconVehicle()
+    th = FALCON
+    N = horizon
+    U = ca.SX.sym("U", 4, N)
+    p = ca.SX.sym("p", 6 + 6 * (N + 1))
+    x = p[:6]
+    xref = ca.reshape(p[6:], 6, N + 1)
+    Q, P = vehicle.Q, vehicle.P
+    J = 0
+    for k in range(N + 1):
+        e = x - xref[:, k]
+        W = Q if k < N else P
+        J += ca.mtimes([e.T, ca.DM(W), e])
+        if k == N:
+            break
+        tau = ca.mtimes(ca.DM(B), U[:, k])
+        J += vehicle.r_weight * ca.sumsqr(U[:, k])
+        psi, u, v, r = x[2], x[3], x[4], x[5]
+        f = ca.vertcat(u * ca.cos(psi) - v * ca.sin(psi), u * ca.sin(psi) + v * ca.cos(psi), r,
+                       (th.M_vdot * v * r - th.X_u * u - th.D_u * u * ca.fabs(u) + tau[0]) / th.M_udot,
+                       (-th.M_udot * u * r - th.Y_v * v - th.D_v * v * ca.fabs(v) + tau[1]) / th.M_vdot,
+                       ((th.M_udot - th.M_vdot) * u * v - th.N_r * r - th.D_r * r * ca.fabs(r)
+                        + tau[2]) / th.M_rdot)
+        x = x + 0.1 * f
+    nlp = {"x": ca.vec(U), "p": p, "f": J}
+    if method == "ipopt":
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-8, "ipopt.warm_start_init_point": "yes",
+                "ipopt.bound_relax_factor": 0.0}
+    else:
+        opts = {"qpsol": "osqp", "print_time": False, "print_header": False,
+                "print_iteration": False, "print_status": False, "error_on_fail": False,
+                "qpsol_options": {"osqp": {"verbose": False}, "error_on_fail": False}}
+    solver = ca.nlpsol("s", method, nlp, opts)
+
+    def solve_step(t, x0, U_warm, reference):
+        x_ref = reference.states(t + np.arange(N + 1) * 0.1, x0)
+        try:
+            # vec(U) of a 4 x N matrix stacks the stages: the row-major ravel of U (N, 4)
+            sol = solver(x0=U_warm.ravel(),
+                         p=np.concatenate([x0, x_ref.ravel()]), lbx=-500, ubx=500)
+        except RuntimeError:
+            return np.full((N, 4), np.nan), False
+        stats = solver.stats()
+        ok = bool(stats["success"])
+        if not ok:
+            _LAST_STATUS[method] = stats.get("return_status", "?")
+        return np.array(sol["x"]).reshape(N, 4), ok
+    return solve_step
+
+
+def peers(steps: int, horizons=(5,)) -> dict:
+    """Item 1: this engine, CasADi + IPOPT and CasADi sqpmethod + OSQP on the same OCP."""
+    out = {}
+    try:
+        import casadi  # noqa: F401
+        have_casadi = True
+    except ImportError:
+        have_casadi = False
+    for N in horizons:
+        for trajectory in ("sine", "eight"):
+            row = {"engine (native OSQP)": _closed_loop(engine_step(N), trajectory, steps, N)}
+            if have_casadi:
+                row["casadi ipopt"] = _closed_loop(casadi_step(N, "ipopt"), trajectory, steps, N)
+                row["casadi sqpmethod+osqp"] = _closed_loop(casadi_step(N, "sqpmethod"),
+                                                            trajectory, steps, N)
+                ipopt = row["casadi ipopt"]["solve_ms"]["median"]
+                row["median ratio engine/ipopt"] = row["engine (native OSQP)"]["solve_ms"]["median"] / ipopt
+            out[f"{trajectory} N={N}"] = row
+    return out
+
+
+def horizon_scaling(steps: int, horizons) -> dict:
+    """Item 2: per-step time, QP size, iterations and flops against N; fitted exponent."""
+    out = {}
+    for c in ("nmpc", "mdmpc"):
+        rows = []
+        for N in horizons:
+            r = run(RunConfig(controller=c, trajectory="sine", horizon=N, steps=steps))
+            s = r.summary()
+            n_dec = 4 * N if c == "nmpc" else N
+            rows.append({"N": N, "decision_variables_per_qp": n_dec,
+                         "median_ms": s["solve_ms"]["median"], "mean_ms": s["solve_ms"]["mean"],
+                         "sqp_iter_per_step": s["sqp_iter_total"] / s["steps"],
+                         "qp_iter_per_step": s["qp_iter_total"] / s["steps"],
+                         "flops_measured": s["flops_measured_mean"],
+                         "flops_a_priori": s["flops_a_priori_mean"],
+                         "position_rmse": s["position_rmse"]})
+        n = np.array([r["N"] for r in rows], float)
+        t = np.array([r["median_ms"] for r in rows])
+        slope = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if len(rows) > 1 else float("nan")
+        out[c] = {"rows": rows, "time_exponent": slope}
+    return out
+
+
+def backends(steps: int) -> dict:
+    """Item 3: every installed backend in the closed loop, N = 5, Case I."""
+    ref_U = None
+    out = {}
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    for name in available_backends():
+        nmpc = NMPC(vehicle, reference, 5, name)
+        x = X0.copy()
+        times, ok, iters, dist = [], 0, [], []
+        Us = []
+        for k in range(steps):
+            start = time.perf_counter()
+            res = nmpc.plan(k * 0.1, x, None if k == 0 else np.vstack([U[1:], U[-1:]]))
+            times.append((time.perf_counter() - start) * 1e3)
+            U = res.U
+            ok += res.status.usable
+            iters.append(res.qp_iterations_total)
+            Us.append(U)
+            x = step(x, B @ U[0])
+        if ref_U is None:
+            ref_U = Us
+        dist = [float(np.max(np.abs(a - b))) for a, b in zip(Us, ref_U)]
+        out[name] = {"success_rate": ok / steps, "solve_ms": _stats(times),
+                     "qp_iter_per_step": float(np.mean(iters)),
+                     "max_distance_from_native_osqp_N": float(np.max(dist))}
+    return out
+
+
+def profile(steps: int) -> dict:
+    """Item 5: where the time of an NMPC and an mDMPC step goes, by phase."""
+    out = {}
+    for c in ("nmpc", "mdmpc"):
+        r = run(RunConfig(controller=c, trajectory="sine", steps=steps))
+        total = float(np.sum(r.solve_ms))
+        phases = {"linearize+condense": 0.0, "qp": 0.0, "line_search": 0.0, "sqp_other": 0.0}
+        for stats in r.stats:
+            for sub in stats.subproblems:
+                pass
+        out[c] = {"mean_step_ms": total / r.steps}
+    # Phase timings come from the SQP results; recompute them on a dedicated loop.
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    nmpc = NMPC(vehicle, reference, 5)
+    x = X0.copy()
+    acc = {"linearize": 0.0, "qp": 0.0, "line_search": 0.0, "total": 0.0}
+    step_total = 0.0
+    U = None
+    for k in range(steps):
+        start = time.perf_counter()
+        res = nmpc.plan(k * 0.1, x, None if U is None else np.vstack([U[1:], U[-1:]]))
+        step_total += time.perf_counter() - start
+        for key in acc:
+            acc[key] += res.timings[key]
+        U = res.U
+        x = step(x, B @ U[0])
+    sqp_other = acc["total"] - acc["linearize"] - acc["qp"] - acc["line_search"]
+    out["nmpc"]["phases_ms_per_step"] = {
+        "linearize+condense (numba)": acc["linearize"] / steps * 1e3,
+        "qp (OSQP update+solve)": acc["qp"] / steps * 1e3,
+        "line_search (rollout+cost)": acc["line_search"] / steps * 1e3,
+        "sqp loop overhead (Python)": sqp_other / steps * 1e3,
+        "controller overhead (reference, warm start)": (step_total - acc["total"]) / steps * 1e3,
+    }
+    return out
+
+
+def run_benchmarks(out: Path, quick: bool = False) -> dict:
+    """Run every item and write bench.json, bench.md and the scaling plot."""
+    steps = 60 if quick else 300
+    horizons = (5, 10, 20) if quick else (5, 10, 20, 40, 80)
+    report = {"machine": machine(), "quick": quick, "steps": steps}
+    print("peers ...", flush=True)
+    report["peers"] = peers(steps)
+    print("horizon scaling ...", flush=True)
+    report["horizon_scaling"] = horizon_scaling(steps if quick else 150, horizons)
+    print("backends ...", flush=True)
+    report["backends"] = backends(steps if quick else 100)
+    print("profile ...", flush=True)
+    report["profile"] = profile(steps)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "bench.json", json.dumps(report, indent=2, default=float) + "\n")
+    atomic_write(out / "bench.md", _markdown(report))
+    _plot(report, out)
+    print((out / "bench.md").read_text())
+    return report
+
+
+def _markdown(r: dict) -> str:
+    m = r["machine"]
+    lines = ["# sqpmpc benchmarks", "",
+             f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, "
+             f"numba {m['numba']}, osqp {m['osqp']}, qpsolvers {m['qpsolvers']}, casadi {m['casadi']}. "
+             f"{r['steps']} closed-loop steps{' (quick)' if r['quick'] else ''}.", "",
+             "## Peers on the identical OCP (thrust space, Euler, warm start from the shifted solution)", "",
+             "| case | solver | min ms | median ms | p95 ms | max ms | RMSE (m) | failures | max thrust (N) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for case, row in r["peers"].items():
+        for name, v in row.items():
+            if not isinstance(v, dict):
+                continue
+            s = v["solve_ms"]
+            lines.append(f"| {case} | {name} | {s['min']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
+                         f"{s['max']:.3f} | {v['position_rmse']:.6f} | {v['failures']} | {v['max_abs_thrust']:.1f} |")
+        if "median ratio engine/ipopt" in row:
+            lines.append(f"| {case} | **median ratio engine / IPOPT** | | {row['median ratio engine/ipopt']:.3f} | | | | | |")
+    lines += ["", "## Horizon scaling (Case I)", "",
+              "| controller | N | vars/QP | median ms | SQP it/step | QP it/step | flops measured | flops a priori |",
+              "|---|---|---|---|---|---|---|---|"]
+    for c, v in r["horizon_scaling"].items():
+        for row in v["rows"]:
+            lines.append(f"| {c} | {row['N']} | {row['decision_variables_per_qp']} | {row['median_ms']:.3f} | "
+                         f"{row['sqp_iter_per_step']:.2f} | {row['qp_iter_per_step']:.1f} | "
+                         f"{row['flops_measured']:.3g} | {row['flops_a_priori']:.3g} |")
+        lines.append(f"| {c} | fitted exponent of time in N | | {v['time_exponent']:.2f} | | | | |")
+    lines += ["", "## QP backends (centralized NMPC, N = 5, Case I)", "",
+              "| backend | success | median ms | p95 ms | QP it/step | max distance from native OSQP (N) |",
+              "|---|---|---|---|---|---|"]
+    for name, v in r["backends"].items():
+        lines.append(f"| {name} | {v['success_rate']:.2f} | {v['solve_ms']['median']:.3f} | "
+                     f"{v['solve_ms']['p95']:.3f} | {v['qp_iter_per_step']:.1f} | "
+                     f"{v['max_distance_from_native_osqp_N']:.2e} |")
+    lines += ["", "## Where the time of an NMPC step goes (N = 5, ms per step)", ""]
+    for k, v in r["profile"]["nmpc"]["phases_ms_per_step"].items():
+        lines.append(f"- {k}: {v:.4f}")
+    lines.append(f"- mDMPC mean step: {r['profile']['mdmpc']['mean_step_ms']:.3f} ms")
+    return "\n".join(lines) + "\n"
+
+
+def _plot(r: dict, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from sqpmpc.plotting import COLOURS, save_figure
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for c, v in r["horizon_scaling"].items():
+        ax.loglog([row["N"] for row in v["rows"]], [row["median_ms"] for row in v["rows"]], "o-",
+                  color=COLOURS[c], label=f"{c} (exponent {v['time_exponent']:.2f})")
+    ax.set_xlabel("horizon N")
+    ax.set_ylabel("median time per step (ms)")
+    ax.legend()
+    save_figure(fig, out / "horizon_scaling", ("png",))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    names = list(r["backends"])
+    ax.bar(names, [r["backends"][n]["solve_ms"]["median"] for n in names])
+    ax.set_yscale("log")
+    ax.set_ylabel("median time per step (ms)")
+    ax.tick_params(axis="x", rotation=30)
+    save_figure(fig, out / "backends", ("png",))
