@@ -26,14 +26,31 @@ class FalconReference:
     """
 
     def __init__(self, trajectory: PlanarTrajectory, parameters: FalconParameters = FALCON,
-                 duration: float = 60.0) -> None:
+                 duration: float = 60.0, sample_period: float = 0.1) -> None:
         trajectory.check_assumption_1(duration)
         self.trajectory = trajectory
         self.parameters = parameters
         self.name = trajectory.name
+        self.sample_period = float(sample_period)
         self._grid_t = np.empty(0)
         self._grid_psi = np.empty(0)
         self._extend_grid(max(duration, 1.0))
+        self._table_states = np.empty((0, 6))
+        self._table_forces = np.empty((0, 3))
+
+    # -- tables on the sampling grid: the controllers ask for t = k delta only ---------
+    def _grid_index(self, t: np.ndarray):
+        k = np.rint(t / self.sample_period)
+        if k.size == 0 or k[0] < 0 or np.any(np.abs(k * self.sample_period - t) > 1e-9):
+            return None
+        k = k.astype(np.int64)
+        needed = int(k.max()) + 1
+        if needed > self._table_states.shape[0]:
+            size = max(2 * needed, 512)
+            grid = np.arange(size) * self.sample_period
+            self._table_states = self._states(grid)
+            self._table_forces = self._forces(grid)
+        return k
 
     # -- heading unwrapping -------------------------------------------------------------
     def _extend_grid(self, t_end: float) -> None:
@@ -84,13 +101,24 @@ class FalconReference:
         Heading errors are compared modulo 2 pi, so the reference heading is moved to the
         branch closest to the vehicle's heading at the first time.
         """
-        x_d = self.augment(t)["x_d"]
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        k = self._grid_index(t)
+        x_d = self._table_states[k] if k is not None else self._states(t)
         if x_now is not None:
             x_d[:, 2] += TWO_PI * np.round((x_now[2] - x_d[0, 2]) / TWO_PI)
         return x_d
 
+    def _states(self, t) -> np.ndarray:
+        return self.augment(t)["x_d"]
+
     # -- (17) ---------------------------------------------------------------------------
     def forces(self, t) -> np.ndarray:
+        """Reference thrust tau_d(t) of (17), shape (len, 3); see :meth:`_forces`."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        k = self._grid_index(t)
+        return self._table_forces[k] if k is not None else self._forces(t)
+
+    def _forces(self, t) -> np.ndarray:
         r"""Reference thrust tau_d = M nu_d_dot + C(nu_d) nu_d + D(nu_d) nu_d of (17), v_d = 0.
 
         .. math:: F_{ud} = M_{\dot u}\dot u_d + X_u u_d + D_u u_d|u_d|,\quad
