@@ -173,7 +173,7 @@ class SQPSolver:
                                     (ub.ravel() - u_flat) / scale, Gs, h, None, y)
             t_qp += time.perf_counter() - t0
             qp_iters.append(qp.iterations)
-            if not qp.status.usable:
+            if not qp.status.usable or qp.x is None or not np.all(np.isfinite(qp.x)):
                 status = SQPStatus.QP_FAILED
                 message = f"QP {iteration} failed: {qp.message or qp.status.value}"
                 break

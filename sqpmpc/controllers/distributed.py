@@ -110,8 +110,11 @@ class DMPC:
     def _initialize(self, t: float, x: np.ndarray, horizon: int) -> None:
         nmpc = self.centralized(horizon)
         nmpc.reset()
-        result = nmpc.plan(t, x)
-        thrusts = result.U if result.status.usable else nmpc.initial_guess(t)
+        try:
+            result = nmpc.plan(t, x)
+            thrusts = result.U if result.status.usable else nmpc.initial_guess(t)
+        except SQPMPCError:  # the assumed thrusts then start from B+ tau_d
+            thrusts = nmpc.initial_guess(t)
         self.tau_hat = self.vehicle.generalize(thrusts)
         self._tau_hat_previous = self.tau_hat.copy()
 
@@ -151,20 +154,18 @@ class DMPC:
         probs = self.problems(horizon)
         times = t + np.arange(horizon + 1) * self.vehicle.dt
         x_ref = self.reference.states(times, x)
+        # A failed subproblem keeps its safe input (its shifted assumed thrust in DMPC, the
+        # auxiliary law's first input in mDMPC, feasible by Theorem 1) and marks the step.
         tau_star, subs, failures, relaxed = self._solve_all(t, x, times, x_ref, probs, max_iter)
-        if failures:
+        thrusts = self.vehicle.allocate(tau_star[0])
+        status = fallback(failures[0]) if failures else (RELAXED if relaxed else OK)
+        if not np.all(np.isfinite(tau_star)) or not self.safe.valid(thrusts):
             thrusts = self._safe_thrusts(t, x)
-            status = fallback(failures[0])
+            status = fallback(failures[0] if failures else "thrust_limit")
         else:
-            thrusts = self.vehicle.allocate(tau_star[0])
-            status = RELAXED if relaxed else OK
-            if not self.safe.valid(thrusts):
-                thrusts = self._safe_thrusts(t, x)
-                status = fallback("thrust_limit")
-            else:
-                self.last_solution = tau_star
-                self._tau_hat_previous = self.tau_hat
-                self.tau_hat = shift(tau_star)  # (16)
+            self.last_solution = tau_star
+            self._tau_hat_previous = self.tau_hat
+            self.tau_hat = shift(tau_star)  # (16)
         elapsed = (time.perf_counter() - start) * 1e3
         extra = {"parallel_ms": max((s.solve_ms for s in subs), default=0.0)}
         stats = StepStats(status=status, solve_ms=elapsed,
@@ -195,8 +196,8 @@ class DMPC:
             subs.append(self._stats(prob, result, elapsed, False))
             if F is None:
                 failures.append(self._reason(result))
-            else:
-                tau_star[:, prob.sub.input] = F
+                F = self.assumed_forces(len(subs) - 1)[:, prob.sub.input]
+            tau_star[:, prob.sub.input] = F
         return tau_star, subs, failures, False
 
     # -- helpers ----------------------------------------------------------------------
