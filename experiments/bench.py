@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from models.falcon import FALCON, B, FalconReference, FalconVehicle, step
+from models.falcon import B_PINV, FALCON, B, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import NMPC
+from sqpmpc.controllers.base import shift
 from sqpmpc.qp import available_backends
 from sqpmpc.results import atomic_write
 
 from .runs import RunConfig, run
 
 X0 = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
-_LAST_STATUS: dict[str, str] = {}
 
 
 def machine() -> dict:
@@ -52,41 +52,53 @@ def _stats(ms) -> dict:
             "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
 
 
-def _closed_loop(solve_step, trajectory: str, steps: int, horizon: int):
-    """A closed loop around ``solve_step(t, x, U_warm) -> (U, ok)``; nominal Euler plant."""
+def _closed_loop(make_step, trajectory: str, steps: int, horizon: int) -> dict:
+    """A closed loop on the nominal Euler plant around one solver.
+
+    ``make_step(reference)`` builds the solver (outside the timing) and returns
+    ``solve_step(t, x, U_warm) -> (U, ok, qp_iterations)``. A failed or out-of-bounds
+    solution is counted and replaced by the shifted previous one.
+    """
     reference = FalconReference(trajectory_by_name(trajectory), FALCON, steps * 0.1 + 2)
+    solve_step = make_step(reference)
     x = X0.copy()
-    U = np.clip(reference.forces(np.arange(horizon) * 0.1) @ np.linalg.pinv(B).T, -500, 500)
-    times, errors, failures, max_thrust = [], [], 0, 0.0
+    U = np.clip(reference.forces(np.arange(horizon) * 0.1) @ B_PINV.T, -500, 500)
+    times, errors, qp_iters, first_inputs = [], [], [], []
+    failures, max_thrust = 0, 0.0
     for k in range(steps):
         t = k * 0.1
         start = time.perf_counter()
-        U_new, ok = solve_step(t, x, U, reference)
+        U_new, ok, qp_iter = solve_step(t, x, U)
         times.append((time.perf_counter() - start) * 1e3)
+        qp_iters.append(qp_iter)
         if not ok or not np.all(np.isfinite(U_new)) or np.max(np.abs(U_new)) > 500 + 1e-6:
             failures += 1
             max_thrust = max(max_thrust, float(np.max(np.abs(np.nan_to_num(U_new, nan=0.0)))))
-            U_new = np.vstack([U[1:], U[-1:]])  # the shifted previous solution
+            U_new = shift(U)
         max_thrust = max(max_thrust, float(np.max(np.abs(U_new[0]))))
+        first_inputs.append(U_new[0].copy())
         x = step(x, B @ np.clip(U_new[0], -500, 500))
-        U = np.vstack([U_new[1:], U_new[-1:]])
+        U = shift(U_new)
         p_d = reference.states(np.array([t + 0.1]))[0]
         errors.append(np.hypot(x[0] - p_d[0], x[1] - p_d[1]))
     return {"solve_ms": _stats(times), "position_rmse": float(np.sqrt(np.mean(np.square(errors)))),
-            "failures": failures, "max_abs_thrust": max_thrust}
+            "failures": failures, "max_abs_thrust": max_thrust,
+            "qp_iter_per_step": float(np.mean(qp_iters)), "first_inputs": np.array(first_inputs)}
 
 
 def engine_step(horizon: int, backend: str = "osqp"):
-    """This engine's NMPC as a ``solve_step``."""
-    vehicle = FalconVehicle()
-    cache = {}
+    """This engine's NMPC as a ``make_step``."""
+    def make_step(reference):
+        nmpc = NMPC(FalconVehicle(), reference, horizon, backend)
+        # Untimed: loading the cached compiled kernels and the first OSQP setup, as the
+        # peers' nlpsol construction is untimed too.
+        nmpc.plan(0.0, X0)
 
-    def solve_step(t, x, U_warm, reference):
-        if "nmpc" not in cache:
-            cache["nmpc"] = NMPC(vehicle, reference, horizon, backend)
-        result = cache["nmpc"].plan(t, x, U_warm)
-        return result.U, result.status.usable
-    return solve_step
+        def solve_step(t, x, U_warm):
+            result = nmpc.plan(t, x, U_warm)
+            return result.U, result.status.usable, result.qp_iterations_total
+        return solve_step
+    return make_step
 
 
 def casadi_step(horizon: int, method: str):
@@ -126,22 +138,26 @@ def casadi_step(horizon: int, method: str):
         opts = {"qpsol": "osqp", "print_time": False, "print_header": False,
                 "print_iteration": False, "print_status": False, "error_on_fail": False,
                 "qpsol_options": {"osqp": {"verbose": False}, "error_on_fail": False}}
-    solver = ca.nlpsol("s", method, nlp, opts)
+    def make_step(reference):
+        solver = ca.nlpsol("s", method, nlp, opts)
 
-    def solve_step(t, x0, U_warm, reference):
-        x_ref = reference.states(t + np.arange(N + 1) * 0.1, x0)
-        try:
-            # vec(U) of a 4 x N matrix stacks the stages: the row-major ravel of U (N, 4)
-            sol = solver(x0=U_warm.ravel(),
-                         p=np.concatenate([x0, x_ref.ravel()]), lbx=-500, ubx=500)
-        except RuntimeError:
-            return np.full((N, 4), np.nan), False
-        stats = solver.stats()
-        ok = bool(stats["success"])
-        if not ok:
-            _LAST_STATUS[method] = stats.get("return_status", "?")
-        return np.array(sol["x"]).reshape(N, 4), ok
-    return solve_step
+        def solve_step(t, x0, U_warm):
+            return _casadi_solve(solver, reference, N, t, x0, U_warm)
+        return solve_step
+    return make_step
+
+
+def _casadi_solve(solver, reference, N, t, x0, U_warm):
+    """One CasADi solve from the warm start; a solver exception counts as a failure."""
+    x_ref = reference.states(t + np.arange(N + 1) * 0.1, x0)
+    try:
+        # vec(U) of a 4 x N matrix stacks the stages: the row-major ravel of U (N, 4)
+        sol = solver(x0=U_warm.ravel(),
+                     p=np.concatenate([x0, x_ref.ravel()]), lbx=-500, ubx=500)
+    except RuntimeError:
+        return np.full((N, 4), np.nan), False, 0
+    ok = bool(solver.stats()["success"])
+    return np.array(sol["x"]).reshape(N, 4), ok, 0
 
 
 def peers(steps: int, horizons=(5,)) -> dict:
@@ -190,69 +206,43 @@ def horizon_scaling(steps: int, horizons) -> dict:
 
 def backends(steps: int) -> dict:
     """Item 3: every installed backend in the closed loop, N = 5, Case I."""
-    ref_U = None
-    out = {}
-    vehicle = FalconVehicle()
-    reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    for name in available_backends():
-        nmpc = NMPC(vehicle, reference, 5, name)
-        x = X0.copy()
-        times, ok, iters, dist = [], 0, [], []
-        Us = []
-        for k in range(steps):
-            start = time.perf_counter()
-            res = nmpc.plan(k * 0.1, x, None if k == 0 else np.vstack([U[1:], U[-1:]]))
-            times.append((time.perf_counter() - start) * 1e3)
-            U = res.U
-            ok += res.status.usable
-            iters.append(res.qp_iterations_total)
-            Us.append(U)
-            x = step(x, B @ U[0])
-        if ref_U is None:
-            ref_U = Us
-        dist = [float(np.max(np.abs(a - b))) for a, b in zip(Us, ref_U)]
-        out[name] = {"success_rate": ok / steps, "solve_ms": _stats(times),
-                     "qp_iter_per_step": float(np.mean(iters)),
-                     "max_distance_from_native_osqp_N": float(np.max(dist))}
-    return out
+    runs = {name: _closed_loop(engine_step(5, name), "sine", steps, 5)
+            for name in available_backends()}
+    native = runs["osqp"]["first_inputs"]
+    return {name: {"success_rate": 1.0 - r["failures"] / steps, "solve_ms": r["solve_ms"],
+                   "qp_iter_per_step": r["qp_iter_per_step"],
+                   "max_distance_from_native_osqp_N": float(np.max(np.abs(r["first_inputs"] - native)))}
+            for name, r in runs.items()}
 
 
 def profile(steps: int) -> dict:
-    """Item 5: where the time of an NMPC and an mDMPC step goes, by phase."""
-    out = {}
-    for c in ("nmpc", "mdmpc"):
-        r = run(RunConfig(controller=c, trajectory="sine", steps=steps))
-        total = float(np.sum(r.solve_ms))
-        phases = {"linearize+condense": 0.0, "qp": 0.0, "line_search": 0.0, "sqp_other": 0.0}
-        for stats in r.stats:
-            for sub in stats.subproblems:
-                pass
-        out[c] = {"mean_step_ms": total / r.steps}
-    # Phase timings come from the SQP results; recompute them on a dedicated loop.
-    vehicle = FalconVehicle()
+    """Item 5: where the time of an NMPC step goes, by phase, and the mean mDMPC step."""
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    nmpc = NMPC(vehicle, reference, 5)
+    nmpc = NMPC(FalconVehicle(), reference, 5)
     x = X0.copy()
     acc = {"linearize": 0.0, "qp": 0.0, "line_search": 0.0, "total": 0.0}
     step_total = 0.0
     U = None
     for k in range(steps):
         start = time.perf_counter()
-        res = nmpc.plan(k * 0.1, x, None if U is None else np.vstack([U[1:], U[-1:]]))
+        res = nmpc.plan(k * 0.1, x, None if U is None else shift(U))
+        U = res.U
         step_total += time.perf_counter() - start
         for key in acc:
             acc[key] += res.timings[key]
-        U = res.U
-        x = step(x, B @ U[0])
+        x = step(x, B @ res.U[0])
     sqp_other = acc["total"] - acc["linearize"] - acc["qp"] - acc["line_search"]
-    out["nmpc"]["phases_ms_per_step"] = {
-        "linearize+condense (numba)": acc["linearize"] / steps * 1e3,
-        "qp (OSQP update+solve)": acc["qp"] / steps * 1e3,
-        "line_search (rollout+cost)": acc["line_search"] / steps * 1e3,
-        "sqp loop overhead (Python)": sqp_other / steps * 1e3,
-        "controller overhead (reference, warm start)": (step_total - acc["total"]) / steps * 1e3,
+    mdmpc = run(RunConfig(controller="mdmpc", trajectory="sine", steps=steps))
+    return {
+        "nmpc": {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": {
+            "linearize+condense (numba)": acc["linearize"] / steps * 1e3,
+            "qp (OSQP update+solve)": acc["qp"] / steps * 1e3,
+            "line_search (rollout+cost)": acc["line_search"] / steps * 1e3,
+            "sqp loop overhead (Python)": sqp_other / steps * 1e3,
+            "controller overhead (reference, warm start)": (step_total - acc["total"]) / steps * 1e3,
+        }},
+        "mdmpc": {"mean_step_ms": float(np.mean(mdmpc.solve_ms))},
     }
-    return out
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> dict:
@@ -261,7 +251,7 @@ def run_benchmarks(out: Path, quick: bool = False) -> dict:
     horizons = (5, 10, 20) if quick else (5, 10, 20, 40, 80)
     report = {"machine": machine(), "quick": quick, "steps": steps}
     print("peers ...", flush=True)
-    report["peers"] = peers(steps)
+    report["peers"] = _without_inputs(peers(steps))
     print("horizon scaling ...", flush=True)
     report["horizon_scaling"] = horizon_scaling(steps if quick else 150, horizons)
     print("backends ...", flush=True)
@@ -274,6 +264,13 @@ def run_benchmarks(out: Path, quick: bool = False) -> dict:
     _plot(report, out)
     print((out / "bench.md").read_text())
     return report
+
+
+def _without_inputs(peer_rows: dict) -> dict:
+    """Drop the per-step first inputs, kept only for comparing backends."""
+    return {case: {name: ({k: v for k, v in row.items() if k != "first_inputs"}
+                          if isinstance(row, dict) else row) for name, row in rows.items()}
+            for case, rows in peer_rows.items()}
 
 
 def _markdown(r: dict) -> str:

@@ -73,8 +73,26 @@ def settling_time(result: SimulationResult, tol: float = SETTLE_TOL) -> float:
 
 def final_error(result: SimulationResult) -> float:
     """Mean position error over the last 10 s (m), the convergence measure."""
-    s = result.summary()
-    return float(s["mean_position_error_last_10s"])
+    return result.final_error()
+
+
+def planned_runs(plan: Plan, base: RunConfig) -> list[tuple[str, str, RunConfig]]:
+    """(figure folder, case folder, config) of every run but Fig. 6's binding budget."""
+    runs = [("fig01-02_tracking", case, replace(base, controller=c, trajectory=case))
+            for case in CASES for c in ALL]
+    runs += [("fig03-04_lost_stability", f"{case}_N{N}",
+              replace(base, controller=c, trajectory=case, horizon=N))
+             for case, N in plan.lost for c in MPC]
+    runs += [("fig05_computation", f"{case}_N{N}",
+              replace(base, controller=c, trajectory=case, horizon=N))
+             for case in CASES for N in plan.horizons if N != 5 for c in MPC]
+    runs += [("fig09-10_robustness", case, replace(base, controller=c, trajectory=case,
+                                                   plant_error=0.2, disturbance="paper"))
+             for case in CASES for c in ALL]
+    runs += [("fig11-12_mismatched", case,
+              replace(base, controller="dmpc", trajectory=case, delayed_neighbours=True))
+             for case in CASES]
+    return runs
 
 
 def reproduce(out: Path, quick: bool = False, progress: bool = True) -> dict:
@@ -82,41 +100,20 @@ def reproduce(out: Path, quick: bool = False, progress: bool = True) -> dict:
     plan = QUICK if quick else FULL
     out.mkdir(parents=True, exist_ok=True)
     base = RunConfig(steps=plan.steps)
-    n_runs = (2 * len(ALL) + len(plan.lost) * len(MPC)
-              + 2 * len(MPC) * (len(plan.horizons) - (5 in plan.horizons)) + 2
-              + 2 * len(ALL) + 2)
+    runs = planned_runs(plan, base)
     start = time.perf_counter()
-    with tqdm(total=n_runs, disable=not progress, unit="run") as bar:
+    with tqdm(total=len(runs) + len(CASES), disable=not progress, unit="run") as bar:
         study = Study(out, bar)
-        for case in CASES:
-            for c in ALL:
-                study.run("fig01-02_tracking", case, replace(base, controller=c, trajectory=case))
-        for case, N in plan.lost:
-            for c in MPC:
-                study.run("fig03-04_lost_stability", f"{case}_N{N}",
-                          replace(base, controller=c, trajectory=case, horizon=N))
-        for case in CASES:
-            for N in plan.horizons:
-                if N == 5:
-                    continue
-                for c in MPC:
-                    study.run("fig05_computation", f"{case}_N{N}",
-                              replace(base, controller=c, trajectory=case, horizon=N))
+        for figure, case, config in runs:
+            study.run(figure, case, config)
+        # Fig. 6's binding budget is the median mDMPC step time measured above.
         budgets = {}
         for case in CASES:
-            budget = float(np.median(study.runs[("fig01-02_tracking", case, "mdmpc")].solve_ms)) / 1e3
-            budgets[case] = budget
+            mdmpc = study.runs[("fig01-02_tracking", case, "mdmpc")]
+            budgets[case] = float(np.median(mdmpc.solve_ms)) / 1e3
             study.run("fig06_rdmpc_time", case,
-                      replace(base, controller="rdmpc", trajectory=case, time_budget=budget),
-                      label="rdmpc_binding")
-        for case in CASES:
-            for c in ALL:
-                study.run("fig09-10_robustness", case,
-                          replace(base, controller=c, trajectory=case, plant_error=0.2,
-                                  disturbance="paper"))
-        for case in CASES:
-            study.run("fig11-12_mismatched", case,
-                      replace(base, controller="dmpc", trajectory=case, delayed_neighbours=True))
+                      replace(base, controller="rdmpc", trajectory=case,
+                              time_budget=budgets[case]), label="rdmpc_binding")
     elapsed = time.perf_counter() - start
     figures = out / "figures"
     draw_figures(study, plan, budgets, figures)
@@ -181,9 +178,7 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
     # Fig 6: rDMPC processing time against the budget.
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
     for row, case in enumerate(CASES):
-        for col, (label, budget) in enumerate((("rdmpc", 0.1), ("rdmpc_binding", budgets[case]))):
-            r = R[("fig01-02_tracking", case, "rdmpc")] if label == "rdmpc" else \
-                R[("fig06_rdmpc_time", case, label)]
+        for col, (_, budget, r) in enumerate(_budget_runs(R, case, budgets)):
             ax = axes[row, col]
             t_proc = np.array([s.extra["t_proc_ms"] for s in r.stats])
             ax.plot(r.t[:-1], t_proc, color=COLOURS["rdmpc"], lw=0.8, label="t_proc")
@@ -224,6 +219,12 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
         _path_plot(ax, {"dmpc": R[("fig11-12_mismatched", case, "dmpc")]},
                    f"Fig. {i}: DMPC, mismatched assumed trajectories, {CASES[case]}")
         save_figure(fig, folder / f"fig{i:02d}_mismatched_{case}", fmts)
+
+
+def _budget_runs(R, case: str, budgets: dict) -> list[tuple[str, float, SimulationResult]]:
+    """rDMPC under the paper's t_max = 0.1 s and under the budget that binds here."""
+    return [("rdmpc", 0.1, R[("fig01-02_tracking", case, "rdmpc")]),
+            ("rdmpc_binding", budgets[case], R[("fig06_rdmpc_time", case, "rdmpc_binding")])]
 
 
 def _run_at(R, case, N, c) -> SimulationResult:
@@ -318,9 +319,7 @@ def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
 
     budget_rows = {}
     for case in CASES:
-        for label, budget in (("rdmpc", 0.1), ("rdmpc_binding", budgets[case])):
-            r = R[("fig01-02_tracking", case, "rdmpc")] if label == "rdmpc" else \
-                R[("fig06_rdmpc_time", case, label)]
+        for _, budget, r in _budget_runs(R, case, budgets):
             t_proc = np.array([s.extra["t_proc_ms"] for s in r.stats]) / 1e3
             caps = np.array([s.extra["i_sqp_max"] for s in r.stats])
             budget_rows[f"{CASES[case]} t_max={budget * 1e3:.3g} ms"] = {

@@ -80,7 +80,8 @@ def run(config: RunConfig, progress=None) -> SimulationResult:
     """Simulate one closed loop; the plant carries ``config.plant_error``."""
     duration = config.steps * config.dt + (config.horizon + 2) * config.dt
     vehicle = FalconVehicle(FALCON, config.dt, config.method)
-    reference = FalconReference(trajectory_by_name(config.trajectory), FALCON, duration)
+    reference = FalconReference(trajectory_by_name(config.trajectory), FALCON, duration,
+                                sample_period=config.dt)
     law = Backstepping(reference, FALCON)
     controller = build_controller(config, vehicle, reference, law)
     plant_parameters = FALCON.with_hydrodynamic_error(config.plant_error)

@@ -2,38 +2,27 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from models.falcon import FALCON, FalconReference, FalconVehicle
 from models.trajectories import trajectory_by_name
-from sqpmpc.ocp import OCP
-from sqpmpc.sqp import SQPSettings, SQPSolver
+from sqpmpc.controllers import NMPC
+from sqpmpc.sqp import SQPSettings
 from sqpmpc.validation import as_array, positive_float, positive_int
-
-
-def falcon_centralized_ocp(horizon: int, vehicle: FalconVehicle | None = None) -> OCP:
-    """(8) in thrust space: four thrusts a stage within +-500 N, Q, R, P of SPEC.md."""
-    vehicle = vehicle or FalconVehicle()
-    return OCP(vehicle.thrust_dynamics(), horizon, vehicle.Q, vehicle.r_weight * np.eye(4),
-               vehicle.P, -vehicle.thrust_limit, vehicle.thrust_limit)
 
 
 def solve_once(trajectory: str, time: float, state, horizon: int, backend: str = "osqp",
                max_sqp_iter: int = 50) -> dict:
-    """Solve (8) at time ``time`` (s) from ``state``; stage k tracks x_d(time + k delta)."""
+    """Solve (8) at time ``time`` (s) from ``state``; stage k tracks x_d(time + k delta).
+
+    The initial guess is B+ tau_d along the horizon, clipped, as at a controller's first step.
+    """
     horizon = positive_int(horizon, "horizon N")
     positive_float(time, "time (s)", allow_zero=True)
     x0 = as_array(state, "state", (6,))
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name(trajectory), FALCON,
                                 duration=time + (horizon + 1) * vehicle.dt + 1.0)
-    ocp = falcon_centralized_ocp(horizon, vehicle)
-    solver = SQPSolver(ocp, backend, SQPSettings(max_iter=positive_int(max_sqp_iter, "max-sqp-iter"),
-                                                 warn=False))
-    times = time + np.arange(horizon + 1) * vehicle.dt
-    x_ref = reference.states(times, x0)
-    U0 = np.clip(vehicle.allocate(reference.forces(times[:-1])), -500.0, 500.0)
-    result = solver.solve(x0, x_ref, U0=U0)
+    settings = SQPSettings(max_iter=positive_int(max_sqp_iter, "max-sqp-iter"))
+    result = NMPC(vehicle, reference, horizon, backend, settings).plan(time, x0)
     return {
         "status": result.status.value,
         "message": result.message,

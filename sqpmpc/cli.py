@@ -64,14 +64,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 def _simulate(args) -> int:
     from tqdm import tqdm
 
+    from dataclasses import fields
+
     from experiments.runs import RunConfig, run_and_write
 
-    config = RunConfig(controller=args.controller, trajectory=args.trajectory, steps=args.steps,
-                       horizon=args.horizon, plant_error=args.plant_error,
-                       disturbance=args.disturbance, disturbance_scale=args.disturbance_scale,
-                       initial_state=args.initial_state, backend=args.backend,
-                       delayed_neighbours=args.delayed_neighbours, time_budget=args.time_budget,
-                       adapt_horizon=args.adapt_horizon, method=args.method)
+    # Every RunConfig field but the sampling period has its flag, of the same name.
+    config = RunConfig(**{f.name: getattr(args, f.name) for f in fields(RunConfig)
+                          if hasattr(args, f.name)})
     with tqdm(total=config.steps, desc=f"{config.controller} {config.trajectory}",
               disable=args.quiet, file=sys.stderr) as bar:
         summary = run_and_write(config, Path(args.out), progress=bar.update)

@@ -85,6 +85,15 @@ class SimulationResult:
         """||p(t_k) - p_d(t_k)|| (m) at every sampling instant."""
         return np.hypot(self.x[:, 0] - self.x_d[:, 0], self.x[:, 1] - self.x_d[:, 1])
 
+    def final_error(self, window: float = FINAL_WINDOW) -> float:
+        """Mean position error over the last ``window`` seconds (m), inf if the state blew up.
+
+        The measure of convergence (below CONVERGED_TOL) and divergence (above DIVERGED_TOL).
+        """
+        if not np.all(np.isfinite(self.x)):
+            return math.inf
+        return float(np.mean(self.position_error()[self.t >= self.t[-1] - window]))
+
     def summary(self) -> dict:
         """The fields of summary.json."""
         from . import __version__
@@ -92,8 +101,7 @@ class SimulationResult:
         err = self.position_error()
         finite = bool(np.all(np.isfinite(self.x)))
         dt = float(self.meta.get("dt", self.t[1] - self.t[0] if self.t.size > 1 else 0.0))
-        window = self.t >= self.t[-1] - FINAL_WINDOW
-        last = float(np.mean(err[window])) if finite else math.inf
+        last = self.final_error()
         ms = self.solve_ms if self.solve_ms.size else np.zeros(1)
         counts = Counter(self.status)
         fallbacks = {s.split(":", 1)[1]: n for s, n in counts.items() if s.startswith("fallback:")}

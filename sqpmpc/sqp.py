@@ -118,6 +118,7 @@ class SQPSolver:
         lb, ub = ocp.lb.ravel(), ocp.ub.ravel()
         span = np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (ub - lb), 1.0)
         self.scale = np.where(span > 0, span, 1.0)  # inputs in units of their bound range
+        self._scale_outer = np.outer(self.scale, self.scale)
         self._W = np.ascontiguousarray(ocp.stage_weights)
         self._R = np.ascontiguousarray(ocp.R)
         self._duals: np.ndarray | None = None
@@ -165,7 +166,7 @@ class SQPSolver:
         while iteration < max_iter:
             iteration += 1
             t0 = time.perf_counter()
-            Hs = H * scale[:, None] * scale[None, :]
+            Hs = H * self._scale_outer
             gs = grad * scale
             u_flat = U.ravel()
             h = None if G is None else g - G @ u_flat

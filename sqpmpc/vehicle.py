@@ -91,3 +91,7 @@ class LyapunovDesign(Protocol):
     def vdot_coefficients(self, t: float, x: np.ndarray) -> tuple[np.ndarray, float]:
         """``(c, d)`` with Vdot(x, tau) = c . tau + d."""
         ...
+
+    def contraction_terms(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(law(t, x), c, d)`` in one evaluation."""
+        ...

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from experiments.single_solve import falcon_centralized_ocp
 from models.falcon import FALCON, FalconReference, FalconVehicle
 from models.trajectories import trajectory_by_name
+from sqpmpc.controllers import centralized_ocp
 
 X0_PAPER = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
 
@@ -37,6 +37,6 @@ def falcon_instance(trajectory="sine", horizon=5, t=0.0, x0=X0_PAPER):
     """The centralized Falcon OCP and its data at time ``t``."""
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name(trajectory), FALCON, duration=60.0)
-    ocp = falcon_centralized_ocp(horizon, vehicle)
+    ocp = centralized_ocp(vehicle, horizon)
     times = t + np.arange(horizon + 1) * vehicle.dt
     return ocp, np.asarray(x0, float), reference.states(times, np.asarray(x0, float))

@@ -79,9 +79,14 @@ class Backstepping:
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
         """h(x) = M v_r_dot + C v_r + D v_r - R^T K_p eta~ - R^T K_d s of (23) (N, N, N m)."""
-        b = self.terms(t, x)
-        return (b.M @ b.nu_r_dot + b.C @ b.nu_r + b.D @ b.nu_r
-                - b.R.T @ self.K_p @ b.eta_err - b.R.T @ self.K_d @ b.s)
+        return self._law(self.terms(t, x))
+
+    def _law(self, b: BacksteppingTerms) -> np.ndarray:
+        return self._feedforward(b) - b.R.T @ self.K_d @ b.s
+
+    def _feedforward(self, b: BacksteppingTerms) -> np.ndarray:
+        """M v_r_dot + C v_r + D v_r - R^T K_p eta~, the part of (23) that (25) subtracts."""
+        return b.M @ b.nu_r_dot + b.C @ b.nu_r + b.D @ b.nu_r - b.R.T @ self.K_p @ b.eta_err
 
     def value(self, t: float, x: np.ndarray) -> float:
         """V(x) = 1/2 s^T M* s + 1/2 eta~^T K_p eta~ of (24), M* = R M R^T."""
@@ -94,12 +99,19 @@ class Backstepping:
         ``Vdot = s^T R (tau - M v_r_dot - C v_r - D v_r + R^T K_p eta~) - s^T D* s
         - eta~^T K_p Lambda eta~`` with ``D* = R D R^T``.
         """
-        b = self.terms(t, x)
+        return self._vdot_coefficients(self.terms(t, x))
+
+    def _vdot_coefficients(self, b: BacksteppingTerms) -> tuple[np.ndarray, float]:
         c = b.R.T @ b.s
-        bias = b.M @ b.nu_r_dot + b.C @ b.nu_r + b.D @ b.nu_r - b.R.T @ self.K_p @ b.eta_err
-        d = (-c @ bias - b.s @ (b.R @ b.D @ b.R.T) @ b.s
+        d = (-c @ self._feedforward(b) - b.s @ (b.R @ b.D @ b.R.T) @ b.s
              - b.eta_err @ self.K_p @ self.Lambda @ b.eta_err)
         return c, float(d)
+
+    def contraction_terms(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(h(x), c, d)`` from one evaluation of (23)-(25): what mDMPC needs each step."""
+        b = self.terms(t, x)
+        c, d = self._vdot_coefficients(b)
+        return self._law(b), c, d
 
     def vdot(self, t: float, x: np.ndarray, tau: np.ndarray) -> float:
         """Vdot(x, tau) of (25) for a generalized thrust ``tau``."""

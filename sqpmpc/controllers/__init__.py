@@ -3,10 +3,10 @@
 from .base import OK, RELAXED, Command, Controller, SafeCommand, StepStats, SubproblemStats, fallback
 from .bsc import BacksteppingController
 from .distributed import DMPC, MDMPC, RDMPC
-from .nmpc import NMPC
+from .nmpc import NMPC, centralized_ocp
 
 CONTROLLERS = ("bsc", "nmpc", "dmpc", "mdmpc", "rdmpc")
 
 __all__ = ["OK", "RELAXED", "Command", "Controller", "SafeCommand", "StepStats",
            "SubproblemStats", "fallback", "BacksteppingController", "NMPC", "DMPC", "MDMPC",
-           "RDMPC", "CONTROLLERS"]
+           "RDMPC", "CONTROLLERS", "centralized_ocp"]

@@ -127,7 +127,6 @@ class DMPC:
         return tau
 
     def _solve(self, prob: _Subproblem, x, x_ref, tau_hat, X_hat, u_ref, G, g, U0, max_iter):
-        i = prob.sub.input
         params = np.hstack([X_hat[:-1], tau_hat])
         start = time.perf_counter()
         try:
@@ -180,9 +179,11 @@ class DMPC:
         """Step 3-4 of Algorithm 1: assumed trajectories, then the subproblems."""
         jobs = []
         self.last_assumed_states = []
+        shared = None if self.delayed_neighbours else self.vehicle.rollout(x, self.tau_hat)
         for j, prob in enumerate(probs):
             tau_hat = self.assumed_forces(j)
-            X_hat = self.vehicle.rollout(x, tau_hat)  # step 3
+            # Step 3: one assumed trajectory for all, or one each with delayed neighbours.
+            X_hat = shared if shared is not None else self.vehicle.rollout(x, tau_hat)
             self.last_assumed_states.append(X_hat)
             U0 = tau_hat[:, prob.sub.input:prob.sub.input + 1]
             jobs.append((prob, x, x_ref, tau_hat, X_hat, None, None, None, U0, max_iter))
@@ -192,11 +193,12 @@ class DMPC:
             outcomes = [self._solve(*job) for job in jobs]
         tau_star = np.empty_like(self.tau_hat)
         subs, failures = [], []
-        for prob, (F, elapsed, result) in zip(probs, outcomes):
+        for job, (F, elapsed, result) in zip(jobs, outcomes):
+            prob, tau_hat = job[0], job[3]
             subs.append(self._stats(prob, result, elapsed, False))
-            if F is None:
+            if F is None:  # keep the subsystem's own assumed thrust, (16)
                 failures.append(self._reason(result))
-                F = self.assumed_forces(len(subs) - 1)[:, prob.sub.input]
+                F = tau_hat[:, prob.sub.input]
             tau_star[:, prob.sub.input] = F
         return tau_star, subs, failures, False
 
@@ -258,8 +260,7 @@ class MDMPC(DMPC):
 
     def _solve_all(self, t, x, times, x_ref, probs, max_iter):
         horizon = times.size - 1
-        h = np.asarray(self.law.law(t, x), dtype=np.float64)
-        c, _ = self.law.vdot_coefficients(t, x)
+        h, c, _ = self.law.contraction_terms(t, x)
         tau_d = self.reference.forces(times[:-1])
         tau_hat = self.tau_hat.copy()
         first = h.copy()  # first inputs: solved ones replace h as the sequence advances

@@ -23,6 +23,13 @@ def subproblem_stats(name: str, result: SQPResult, solve_ms: float, relaxed: boo
                            result.flops["a_priori"], relaxed)
 
 
+def centralized_ocp(vehicle: Vehicle, horizon: int) -> OCP:
+    """(7)/(8) in thrust space: each thrust within the limit, R = r_weight I, Q and P."""
+    n = vehicle.n_thrusters
+    return OCP(vehicle.thrust_dynamics(), horizon, vehicle.Q, vehicle.r_weight * np.eye(n),
+               vehicle.P, -vehicle.thrust_limit, vehicle.thrust_limit)
+
+
 def controller_settings(settings: SQPSettings | None) -> SQPSettings:
     """SQP settings for closed-loop use: the status is recorded instead of warned."""
     return replace(settings or SQPSettings(), warn=False)
@@ -53,10 +60,7 @@ class NMPC:
         self.horizon = positive_int(horizon, "horizon N")
         self.vehicle = vehicle
         self.reference = reference
-        n = vehicle.n_thrusters
-        self.ocp = OCP(vehicle.thrust_dynamics(), self.horizon, vehicle.Q,
-                       vehicle.r_weight * np.eye(n), vehicle.P,
-                       -vehicle.thrust_limit, vehicle.thrust_limit)
+        self.ocp = centralized_ocp(vehicle, self.horizon)
         self.solver = SQPSolver(self.ocp, backend, controller_settings(settings))
         self.safe = SafeCommand(vehicle, safe_law)
         self._steps = np.arange(self.horizon + 1) * vehicle.dt
@@ -71,17 +75,21 @@ class NMPC:
         tau_d = self.reference.forces(t + self._steps[:-1])
         return self.safe.clip(self.vehicle.allocate(tau_d))
 
+    def warm_start(self, t: float) -> np.ndarray:
+        """The shifted previous solution, or :meth:`initial_guess` at the first step."""
+        return self.initial_guess(t) if self._U is None else shift(self._U)
+
     def plan(self, t: float, x: np.ndarray, U0: np.ndarray | None = None) -> SQPResult:
         """Solve (8) at time ``t`` from state ``x``; ``U0`` defaults to the warm start."""
         if U0 is None:
-            U0 = self.initial_guess(t) if self._U is None else shift(self._U)
+            U0 = self.warm_start(t)
         x_ref = self.reference.states(t + self._steps, x)
         return self.solver.solve(np.asarray(x, dtype=np.float64), x_ref, U0=U0, check=False)
 
     def command(self, t: float, x: np.ndarray) -> Command:
         """First thrusts of the optimal sequence, or the safe command on failure."""
         start = time.perf_counter()
-        warm = self.initial_guess(t) if self._U is None else shift(self._U)
+        warm = self.warm_start(t)
         try:
             result = self.plan(t, x, warm)
         except SQPMPCError:
@@ -92,8 +100,7 @@ class NMPC:
             thrusts, status = result.U[0], OK
         else:
             reason = "backend_error" if result is None else result.status.value
-            thrusts, status = self._safe_thrusts(t, x, warm)
-            status = fallback(reason)
+            thrusts, status = self._safe_thrusts(t, x, warm), fallback(reason)
         subs = () if result is None else (subproblem_stats("centralized", result, elapsed),)
         stats = StepStats(status=status, solve_ms=(time.perf_counter() - start) * 1e3,
                           sqp_iter=sum(s.sqp_iter for s in subs),
@@ -103,8 +110,9 @@ class NMPC:
         return self.safe.command(thrusts, stats)
 
     def _safe_thrusts(self, t, x, warm):
+        """The shifted previous solution if there is one, else the clipped auxiliary law."""
         if self._U is not None and self.safe.valid(warm[0]):
             self._U = warm
-            return warm[0], None
+            return warm[0]
         self._U = None
-        return self.safe.auxiliary(t, x), None
+        return self.safe.auxiliary(t, x)
