@@ -59,16 +59,17 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="rDMPC t_max in seconds (default: 0.1)")
     p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
+    p.add_argument("--dt", type=float, default=d.dt, help="sampling period delta (s, default: 0.1)")
 
 
 def _simulate(args) -> int:
-    from tqdm import tqdm
-
     from dataclasses import fields
+
+    from tqdm import tqdm
 
     from experiments.runs import RunConfig, run_and_write
 
-    # Every RunConfig field but the sampling period has its flag, of the same name.
+    # Every RunConfig field has its flag, of the same name.
     config = RunConfig(**{f.name: getattr(args, f.name) for f in fields(RunConfig)
                           if hasattr(args, f.name)})
     with tqdm(total=config.steps, desc=f"{config.controller} {config.trajectory}",

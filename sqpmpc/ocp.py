@@ -61,7 +61,8 @@ class OCP:
         if np.any(lb > ub):
             k, i = np.argwhere(lb > ub)[0]
             raise InvalidParameterError(
-                f"lb must not exceed ub; at stage {k}, input {i}: lb = {lb[k, i]} > ub = {ub[k, i]}"
+                f"lb must not exceed ub; at stage {k}, input {i}: lb = {lb[k, i]} > ub = {ub[k, i]}; "
+                "swap the two bounds"
             )
         n_general = positive_int(self.n_general, "n_general", minimum=0)
         W = np.empty((N + 1, nx, nx))

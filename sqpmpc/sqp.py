@@ -15,7 +15,7 @@ from enum import Enum
 import numpy as np
 
 from . import condensing
-from .errors import InvalidParameterError
+from .errors import DimensionError, InvalidParameterError
 from .flops import sqp_flops
 from .ocp import OCP
 from .qp import QPBackend, make_backend
@@ -143,6 +143,9 @@ class SQPSolver:
         max_iter = s.max_iter if max_iter is None else positive_int(max_iter, "max_iter")
         N, nu = ocp.horizon, ocp.nu
         lb, ub = ocp.lb, ocp.ub
+        if check and U0 is not None and np.size(U0) != N * nu:
+            raise DimensionError(f"U0 must hold N x nu = {N} x {nu} inputs, got shape "
+                                 f"{np.shape(U0)}; pass an ({N}, {nu}) array or None")
         U = np.zeros((N, nu)) if U0 is None else np.array(U0, dtype=np.float64).reshape(N, nu)
         U = np.clip(np.nan_to_num(U), lb, ub)
         scale = self.scale

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from experiments.runs import RunConfig, run
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
-from sqpmpc.controllers import MDMPC, NMPC
+from sqpmpc.controllers import MDMPC, NMPC, RDMPC
 from sqpmpc.errors import BackendError
 from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
 from sqpmpc.results import trajectory_csv
@@ -87,3 +87,87 @@ def test_same_inputs_give_identical_trajectory_files():
 
     config = RunConfig(controller="mdmpc", trajectory="eight", steps=60)
     assert csv_without_times(config) == csv_without_times(config)
+
+
+class SlowBackend(OSQPBackend):
+    """Native OSQP on a simulated clock: every QP costs ``cost`` seconds of it."""
+
+    def __init__(self, cost):
+        super().__init__()
+        self.now, self.cost = 0.0, cost
+
+    def clock(self):
+        return self.now
+
+    def solve(self, *args, **kwargs):
+        self.now += self.cost
+        return super().solve(*args, **kwargs)
+
+
+def test_an_overrun_time_budget_applies_the_safe_command_and_is_counted():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    slow = SlowBackend(cost=0.02)  # six QPs exceed t_max = 0.1 s, three (i_SQP,max = 1) do not
+    ctrl = RDMPC(vehicle, reference, law, 5, slow, t_max=0.1, delta_i1=200, clock=slow.clock)
+    result = simulate(lambda x, tau: step(x, tau), ctrl, reference,
+                      np.array([0.5, 0, 0, 0, 0, 0.0]), 60, 0.1)
+    late = [s for s in result.stats if s.extra["t_proc_ms"] > 100.0]
+    assert late and all(s.status == "fallback:time_budget" for s in late)
+    assert result.summary()["fallbacks"]["time_budget"] == len(late)
+    assert np.all(np.isfinite(result.thrusts)) and np.max(np.abs(result.thrusts)) <= 500.0
+    # The cap fell to 1 and the steps fit the budget again (one QP per subproblem).
+    assert ctrl.i_max == 1 and all(s in ("ok", "relaxed") for s in result.status[-20:])
+    assert result.summary()["mean_position_error_last_10s"] < 0.5
+
+
+def test_a_late_step_applies_what_was_ready_on_time():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    x = np.array([0.5, 0, 0, 0, 0, 0.0])
+    slow = SlowBackend(cost=0.0)
+    ctrl = RDMPC(vehicle, reference, law, 5, slow, t_max=0.1, clock=slow.clock)
+    ctrl.command(0.0, x)
+    ready = ctrl.tau_hat.copy()  # the shifted solution of step 0
+    slow.cost = 1.0
+    cmd = ctrl.command(0.1, x)
+    assert cmd.stats.status == "fallback:time_budget"
+    h, c = ctrl.last_contraction_terms
+    if c @ ready[0] <= c @ h:  # still feasible: it is what gets applied
+        np.testing.assert_allclose(cmd.tau, ready[0], atol=1e-9)
+    else:
+        np.testing.assert_allclose(cmd.thrusts, np.clip(vehicle.allocate(law.law(0.1, x)), -500, 500))
+
+
+class NaNModel:
+    """The Falcon thrust-space model whose linearization turns NaN on every third call."""
+
+    def __init__(self, inner):
+        self.inner, self.calls, self.faults = inner, 0, 0
+        self.nx, self.nu, self.n_params = inner.nx, inner.nu, inner.n_params
+
+    def rollout(self, *args):
+        return self.inner.rollout(*args)
+
+    def linearize(self, *args):
+        self.calls += 1
+        out = self.inner.linearize(*args)
+        if self.calls % 3 == 0:
+            self.faults += 1
+            return tuple(np.full_like(a, np.nan) for a in out)
+        return out
+
+
+def test_nan_from_the_model_gives_the_safe_command():
+    class PoisonedFalcon(FalconVehicle):
+        def thrust_dynamics(self):
+            self.model = NaNModel(super().thrust_dynamics())
+            return self.model
+
+    vehicle = PoisonedFalcon()
+    reference = FalconReference(trajectory_by_name("eight"), FALCON)
+    result = _loop(NMPC(vehicle, reference, 5, safe_law=Backstepping(reference)))
+    assert vehicle.model.faults > 0
+    assert result.summary()["fallbacks"].get("numerical_error", 0) > 0
+    assert np.all(np.isfinite(result.thrusts)) and np.max(np.abs(result.thrusts)) <= 500.0

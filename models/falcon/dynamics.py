@@ -52,7 +52,8 @@ class FalconDynamics:
         if method not in METHODS:
             raise unknown_name("discretization method", method, list(METHODS))
         if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-            raise InvalidParameterError(f"dt must be a positive number of seconds, got {dt!r}")
+            raise InvalidParameterError(f"dt must be a positive number of seconds, got {dt!r}; "
+                                        "the paper samples at 0.1 s")
         self.parameters = parameters
         self.dt = float(dt)
         self.method = method

@@ -34,12 +34,14 @@ class FalconParameters:
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise InvalidParameterError(
-                    f"FalconParameters.{f.name} must be a finite number, got {value!r}"
+                    f"FalconParameters.{f.name} must be a finite number, got {value!r}; "
+                    "models.falcon.FALCON holds the Falcon values"
                 )
         for name in ("m", "I_z", "X_u", "Y_v", "N_r", "D_u", "D_v", "D_r"):
             if getattr(self, name) < 0.0 or (name in ("m", "I_z") and getattr(self, name) == 0):
                 raise InvalidParameterError(
-                    f"FalconParameters.{name} must be positive, got {getattr(self, name)!r}"
+                    f"FalconParameters.{name} must be positive, got {getattr(self, name)!r}; "
+                    "a negative mass or damping makes the model unstable"
                 )
         for name, inertia in (("M_udot", "m"), ("M_vdot", "m"), ("M_rdot", "I_z")):
             if getattr(self, name) <= 0.0:

@@ -40,6 +40,9 @@ class FalconReference:
 
     # -- tables on the sampling grid: the controllers ask for t = k delta only ---------
     def _grid_index(self, t: np.ndarray):
+        if not np.all(np.isfinite(t)):
+            raise NonFiniteError(f"reference times must be finite seconds, got {t!r}; "
+                                 "check the time passed to the controller")
         k = np.rint(t / self.sample_period)
         if k.size == 0 or k[0] < 0 or np.any(np.abs(k * self.sample_period - t) > 1e-9):
             return None
@@ -75,7 +78,8 @@ class FalconReference:
         """
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         if not np.all(np.isfinite(t)):
-            raise NonFiniteError(f"reference times must be finite, got {t!r}")
+            raise NonFiniteError(f"reference times must be finite seconds, got {t!r}; "
+                                 "check the time passed to the controller")
         p, p1, p2, p3 = self.trajectory.derivatives(t)
         xd1, yd1 = p1[:, 0], p1[:, 1]
         xd2, yd2 = p2[:, 0], p2[:, 1]

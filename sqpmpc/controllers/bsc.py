@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from ..validation import measurement
 from ..vehicle import LyapunovDesign, Vehicle
 from .base import OK, Command, SafeCommand, StepStats, fallback
 
@@ -27,6 +28,7 @@ class BacksteppingController:
     def command(self, t: float, x: np.ndarray) -> Command:
         """Clipped allocation of (23)."""
         start = time.perf_counter()
+        t, x = measurement(t, x, self.vehicle.nx)
         with np.errstate(all="ignore"):
             thrusts = self.vehicle.allocate(self.law.law(t, x))
         status = OK if np.all(np.isfinite(thrusts)) else fallback("numerical_error")

@@ -8,6 +8,7 @@ enter its prediction through the assumed trajectories of (16).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -16,13 +17,14 @@ from ..errors import InvalidParameterError, SQPMPCError
 from ..ocp import OCP
 from ..qp import QPBackend
 from ..sqp import SQPResult, SQPSettings, SQPSolver
-from ..validation import positive_float, positive_int
+from ..validation import measurement, positive_float, positive_int
 from ..vehicle import LyapunovDesign, Reference, Subsystem, Vehicle
 from .base import OK, RELAXED, Command, SafeCommand, StepStats, SubproblemStats, fallback, shift
 from .nmpc import NMPC, controller_settings, subproblem_stats
 
 #: Below this |c_i| a contraction row carries no information on the subsystem's input.
 CONTRACTION_DEGENERATE = 1e-12
+CONTRACTION_TOL = 1e-9  #: relative slack when a stored sequence is checked against (18d)-(20d)
 
 
 class _Subproblem:
@@ -141,7 +143,8 @@ class DMPC:
 
     def command(self, t: float, x: np.ndarray) -> Command:
         """Algorithm 1, steps 2-6 (after step 1 at the first call)."""
-        return self._step(t, np.asarray(x, dtype=np.float64), self.horizon, None)
+        t, x = measurement(t, x, self.vehicle.nx)
+        return self._step(t, x, self.horizon, None)
 
     def _step(self, t, x, horizon, max_iter) -> Command:
         start = time.perf_counter()
@@ -261,6 +264,7 @@ class MDMPC(DMPC):
     def _solve_all(self, t, x, times, x_ref, probs, max_iter):
         horizon = times.size - 1
         h, c, _ = self.law.contraction_terms(t, x)
+        self.last_contraction_terms = (h, c)
         tau_d = self.reference.forces(times[:-1])
         tau_hat = self.tau_hat.copy()
         first = h.copy()  # first inputs: solved ones replace h as the sequence advances
@@ -313,6 +317,10 @@ class RDMPC(MDMPC):
     then i_SQP,max += Delta i_2 (never below 1). With ``adapt_horizon``, N shrinks by one
     (not below ``min_horizon``) while i_SQP,max is at 1 and the budget is exceeded, and
     grows back to the nominal N before i_SQP,max rises.
+
+    A step whose processing time exceeds t_max is late: its solution is not applied
+    (unless ``apply_late``), the safe command is, and the step reads
+    ``fallback:time_budget``. ``clock`` (s) is injectable for deterministic tests.
     """
 
     name = "rdmpc"
@@ -321,7 +329,8 @@ class RDMPC(MDMPC):
                  horizon: int = 5, backend: str | QPBackend = "osqp",
                  settings: SQPSettings | None = None, t_max: float = 0.1,
                  i_max: int = 500, alpha: float = 0.5, delta_i1: int = 10, delta_i2: int = 10,
-                 adapt_horizon: bool = False, min_horizon: int = 1, clock=time.perf_counter) -> None:
+                 adapt_horizon: bool = False, min_horizon: int = 1, clock=time.perf_counter,
+                 apply_late: bool = False) -> None:
         super().__init__(vehicle, reference, law, horizon, backend, settings)
         self.t_max = positive_float(t_max, "t_max (s)")
         self.i_max_initial = positive_int(i_max, "initial i_SQP,max")
@@ -336,6 +345,7 @@ class RDMPC(MDMPC):
             raise InvalidParameterError(
                 f"min_horizon ({min_horizon}) must not exceed the horizon N ({horizon})")
         self.clock = clock
+        self.apply_late = bool(apply_late)
         self.reset()
 
     def reset(self) -> None:
@@ -357,12 +367,35 @@ class RDMPC(MDMPC):
                 self.i_max += self.delta_i2
 
     def command(self, t: float, x: np.ndarray) -> Command:
-        """One mDMPC step under the i_SQP,max and N in force, then step 8."""
+        """One mDMPC step under the i_SQP,max and N in force, then step 8.
+
+        A step that overruns t_max came too late to be applied at t: unless
+        ``apply_late`` is set, the safe command replaces it (``fallback:time_budget``).
+        """
         i_max, horizon = self.i_max, self.current_horizon
         start = self.clock()
-        cmd = self._step(t, np.asarray(x, dtype=np.float64), horizon, i_max)
+        t, x = measurement(t, x, self.vehicle.nx)
+        on_time = None if self.tau_hat is None else self.tau_hat.copy()
+        cmd = self._step(t, x, horizon, i_max)
         t_proc = self.clock() - start
+        if t_proc > self.t_max and not self.apply_late:
+            cmd = self._on_time_command(t, x, on_time, cmd.stats)
         self.adapt(t_proc)
         cmd.stats.extra.update({"i_sqp_max": float(i_max), "horizon": float(horizon),
                                 "t_proc_ms": t_proc * 1e3, "t_max_ms": self.t_max * 1e3})
         return cmd
+
+    def _on_time_command(self, t, x, on_time, stats: StepStats) -> Command:
+        """What was ready at t: the shifted previous solution if it still satisfies the
+        bounds and the contraction constraint (18d)-(20d), else the clipped auxiliary law."""
+        h, c = self.last_contraction_terms
+        limit = self.vehicle.force_limit * (1 + 1e-9)
+        usable = (on_time is not None and np.all(np.abs(on_time) <= limit)
+                  and float(c @ on_time[0]) <= float(c @ h) + CONTRACTION_TOL * (1 + abs(c @ h)))
+        thrusts = self.vehicle.allocate(on_time[0]) if usable else None
+        if thrusts is not None and self.safe.valid(thrusts):
+            self._tau_hat_previous = on_time
+            self.tau_hat = shift(on_time)
+        else:  # the late solution, shifted, stays the next step's assumed trajectory
+            thrusts = self.safe.auxiliary(t, x)
+        return self.safe.command(thrusts, replace(stats, status=fallback("time_budget")))

@@ -11,7 +11,7 @@ from ..errors import SQPMPCError
 from ..ocp import OCP
 from ..qp import QPBackend
 from ..sqp import SQPResult, SQPSettings, SQPSolver
-from ..validation import positive_int
+from ..validation import measurement, positive_int
 from ..vehicle import LyapunovDesign, Reference, Vehicle
 from .base import OK, Command, SafeCommand, StepStats, SubproblemStats, fallback, shift
 
@@ -89,6 +89,7 @@ class NMPC:
     def command(self, t: float, x: np.ndarray) -> Command:
         """First thrusts of the optimal sequence, or the safe command on failure."""
         start = time.perf_counter()
+        t, x = measurement(t, x, self.vehicle.nx)
         warm = self.warm_start(t)
         try:
             result = self.plan(t, x, warm)
