@@ -7,10 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from models.falcon import (FALCON, Backstepping, FalconReference, FalconVehicle, step)
+from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
-from sqpmpc.controllers import (CONTROLLERS, DMPC, MDMPC, NMPC, RDMPC,
-                                BacksteppingController)
+from sqpmpc.controllers import CONTROLLERS, DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
 from sqpmpc.errors import InvalidParameterError, unknown_name
 from sqpmpc.qp import make_backend
 from sqpmpc.simulation import CyclicDisturbance, NoDisturbance, SimulationResult, simulate

@@ -4,7 +4,6 @@ disturbance on the thrust, a controller and a recorder."""
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from experiments.runs import RunConfig, run
-from models.falcon import FALCON, Backstepping, FalconReference, continuous, rotation
+from models.falcon import FALCON, Backstepping, FalconReference, continuous
 from models.trajectories import Lissajous, Sinusoid
 
 

@@ -5,8 +5,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from models.falcon import (B, B_PINV, FALCON, TAU_MAX, FalconDynamics, FalconParameters,
-                           continuous, kernels, step)
+from models.falcon import (
+    B_PINV,
+    FALCON,
+    TAU_MAX,
+    B,
+    FalconDynamics,
+    FalconParameters,
+    continuous,
+    kernels,
+    step,
+)
 from sqpmpc.errors import InvalidParameterError
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)

@@ -2,10 +2,8 @@
 
 import json
 
-import numpy as np
 import pytest
 
-from experiments.paper import check_claims, reproduce
 from sqpmpc.cli import main
 
 CLAIMS = {"converge_N5", "mpc_faster", "lost_stability_diverge",

@@ -9,8 +9,14 @@ from models.falcon.parameters import FalconParameters
 from models.trajectories import Sinusoid, trajectory_by_name
 from sqpmpc.cli import main
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
-from sqpmpc.errors import (DimensionError, InvalidParameterError, NonFiniteError, SQPMPCError,
-                           TrajectoryError, UnknownNameError)
+from sqpmpc.errors import (
+    DimensionError,
+    InvalidParameterError,
+    NonFiniteError,
+    SQPMPCError,
+    TrajectoryError,
+    UnknownNameError,
+)
 from sqpmpc.ocp import OCP
 from sqpmpc.sqp import SQPSettings, SQPSolver
 

@@ -1,6 +1,6 @@
 """The Falcon AUV in the horizontal plane (Shen & Shi 2020, Section 2; SPEC.md)."""
 
-from .allocation import B, B_PINV, TAU_MAX, TAU_MAX_PAPER, THRUST_LIMIT, allocate, generalize
+from .allocation import B_PINV, TAU_MAX, TAU_MAX_PAPER, THRUST_LIMIT, B, allocate, generalize
 from .backstepping import Backstepping, rotation, wrap_angle
 from .dynamics import FORCE_NAMES, STATE_NAMES, FalconDynamics, continuous, step
 from .parameters import FALCON, FalconParameters

@@ -8,8 +8,8 @@ enter its prediction through the assumed trajectories of (16).
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 
