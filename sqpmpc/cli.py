@@ -36,6 +36,20 @@ def _vector(n: int, what: str):
     return parse
 
 
+def _list(kind, what: str):
+    """A comma-separated list of ``kind`` values."""
+    def parse(text: str) -> tuple:
+        try:
+            values = tuple(kind(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{what} must be comma-separated {kind.__name__} values, got {text!r}") from None
+        if not values:
+            raise argparse.ArgumentTypeError(f"{what} needs at least one value, got {text!r}")
+        return values
+    return parse
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     from experiments.runs import DISTURBANCES, RunConfig
     from sqpmpc.controllers import CONTROLLERS
@@ -110,6 +124,29 @@ def _bench(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from tqdm import tqdm
+
+    from experiments.sweep import SweepDesign, sweep
+
+    design = SweepDesign(
+        controllers=args.controllers, trajectories=args.trajectories, horizons=args.horizons,
+        plant_errors=args.plant_error, disturbance_scales=args.disturbance_scale,
+        backends=args.backends, seeds=args.seeds, position_offset=args.position_offset,
+        heading_offset=args.heading_offset, velocity_offset=args.velocity_offset,
+        steps=args.steps, seed=args.seed)
+    with tqdm(total=len(design.runs()), desc="sweep", unit="run", disable=args.quiet,
+              file=sys.stderr) as bar:
+        rows = sweep(design, Path(args.out), workers=args.workers, dask=args.dask,
+                     save_trajectories=args.save_trajectories, fmt=args.format,
+                     progress=bar.update)
+    if not args.quiet:
+        failed = sum(bool(r.get("error")) for r in rows)
+        converged = sum(bool(r.get("converged")) for r in rows)
+        print(f"{len(rows)} runs: {converged} converged, {failed} raised -> {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = _Parser(prog="sqpmpc", description=__doc__)
@@ -137,6 +174,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer steps and horizons (CI)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_paper)
+
+    p = sub.add_parser("sweep", help="Monte Carlo / region-of-attraction sweep (grid x seeds)")
+    p.add_argument("--controllers", type=_list(str, "--controllers"), default=("bsc", "mdmpc"))
+    p.add_argument("--trajectories", type=_list(str, "--trajectories"), default=("sine",))
+    p.add_argument("--horizons", type=_list(int, "--horizons"), default=(5,))
+    p.add_argument("--plant-error", type=_list(float, "--plant-error"), default=(0.0,),
+                   help="hydrodynamic error fractions, e.g. 0,0.2,0.5")
+    p.add_argument("--disturbance-scale", type=_list(float, "--disturbance-scale"),
+                   default=(0.0,), help="multiples of the paper's disturbance (0: none)")
+    p.add_argument("--backends", type=_list(str, "--backends"), default=("osqp",))
+    p.add_argument("--seeds", type=int, default=1, help="initial offsets per grid point")
+    p.add_argument("--seed", type=int, default=0, help="base seed of the offsets")
+    p.add_argument("--position-offset", type=float, default=1.0, help="x, y offsets in +- (m)")
+    p.add_argument("--heading-offset", type=float, default=0.5, help="psi offset in +- (rad)")
+    p.add_argument("--velocity-offset", type=float, default=0.2,
+                   help="u, v (m/s), r (rad/s) offsets in +-")
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on a dask.distributed scheduler, or 'local' for a LocalCluster")
+    p.add_argument("--save-trajectories", action="store_true",
+                   help="also write each run's trajectory.csv under DIR/runs/")
+    p.add_argument("--format", default="auto", choices=("auto", "parquet", "csv"))
+    p.add_argument("--out", required=True, help="result folder; a rerun resumes it")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_sweep)
 
     p = sub.add_parser("bench", help="benchmarks against CasADi + IPOPT and across N and backends")
     p.add_argument("--out", default="bench-results")

@@ -74,6 +74,7 @@ class SimulationResult:
     stats: list[StepStats] = field(repr=False)
     meta: dict = field(default_factory=dict)  #: controller, trajectory, horizon, ... for summary.json
     interrupted: bool = False  #: the run stopped early (non-finite state or KeyboardInterrupt)
+    stop_reason: str = ""  #: "", "non_finite_state" or "keyboard_interrupt"
 
     @property
     def steps(self) -> int:
@@ -125,6 +126,7 @@ class SimulationResult:
             "fallbacks": fallbacks,
             "relaxed_steps": int(counts.get("relaxed", 0)),
             "interrupted": self.interrupted,
+            "stop_reason": self.stop_reason,
             "version": __version__,
         }
         subs = self._subproblem_summary()
@@ -181,7 +183,7 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     qp_iter = np.zeros(steps, dtype=np.int64)
     status: list[str] = []
     stats: list[StepStats] = []
-    interrupted = False
+    interrupted, stop_reason = False, ""
     k = 0
     try:
         for k in range(steps):
@@ -202,13 +204,13 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
             if progress is not None:
                 progress(1)
             if not np.all(np.isfinite(x[k + 1])):
-                interrupted = True
+                interrupted, stop_reason = True, "non_finite_state"
                 k += 1
                 break
         else:
             k = steps
     except KeyboardInterrupt:
-        interrupted = True
+        interrupted, stop_reason = True, "keyboard_interrupt"
     done = k if interrupted else steps
     if tau is None:  # interrupted before the first command
         tau, thrusts, w_log = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
@@ -220,4 +222,5 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
         t=t_grid, x=x, x_d=x_d, tau=tau[:done], thrusts=thrusts[:done],
         disturbance=w_log[:done], solve_ms=solve_ms[:done], sqp_iter=sqp_iter[:done],
         qp_iter=qp_iter[:done], status=status[:done], stats=stats[:done],
-        meta={"dt": dt, **(meta or {})}, interrupted=interrupted)
+        meta={"dt": dt, **(meta or {})}, interrupted=interrupted,
+        stop_reason=stop_reason)

@@ -1,4 +1,4 @@
-"""Every bad input at the boundaries gets a package error saying expected, given and fix (issue 7)."""
+"""Every bad input at the boundaries gets a package error: expected, given, fix (issue 7)."""
 
 import numpy as np
 import pytest
@@ -33,51 +33,140 @@ def _ocp(**changes):
 
 
 def _controllers():
-    return [BacksteppingController(VEHICLE, LAW), NMPC(VEHICLE, REFERENCE),
-            DMPC(VEHICLE, REFERENCE), MDMPC(VEHICLE, REFERENCE, LAW),
-            RDMPC(VEHICLE, REFERENCE, LAW)]
+    return [
+        BacksteppingController(VEHICLE, LAW),
+        NMPC(VEHICLE, REFERENCE),
+        DMPC(VEHICLE, REFERENCE),
+        MDMPC(VEHICLE, REFERENCE, LAW),
+        RDMPC(VEHICLE, REFERENCE, LAW),
+    ]
 
 
 # (what is wrong, the call, the error class, fragments: what was given and how to fix it)
 API_CASES = [
     ("N < 1", lambda: NMPC(VEHICLE, REFERENCE, 0), InvalidParameterError, ["got 0", "at least 1"]),
-    ("N not an integer", lambda: MDMPC(VEHICLE, REFERENCE, LAW, 2.5), InvalidParameterError,
-     ["got 2.5", "whole number"]),
-    ("delta = 0", lambda: FalconDynamics(FALCON, dt=0.0), InvalidParameterError, ["got 0", "0.1 s"]),
+    (
+        "N not an integer",
+        lambda: MDMPC(VEHICLE, REFERENCE, LAW, 2.5),
+        InvalidParameterError,
+        ["got 2.5", "whole number"],
+    ),
+    (
+        "delta = 0",
+        lambda: FalconDynamics(FALCON, dt=0.0),
+        InvalidParameterError,
+        ["got 0", "0.1 s"],
+    ),
     ("delta < 0 in a run", lambda: RunConfig(dt=-0.1), InvalidParameterError, ["got -0.1", "> 0"]),
-    ("negative weight", lambda: _ocp(Q=-I6), InvalidParameterError,
-     ["positive semidefinite", "-1", "nonnegative"]),
-    ("non-symmetric weight", lambda: _ocp(P=I6 + np.triu(np.ones((6, 6)), 1)), InvalidParameterError,
-     ["symmetric", "(W + W.T) / 2"]),
-    ("singular R", lambda: _ocp(R=np.zeros(4)), InvalidParameterError,
-     ["positive definite", "positive weight"]),
-    ("lb > ub", lambda: _ocp(lb=1.0, ub=-1.0), InvalidParameterError, ["lb = 1.0 > ub = -1.0", "swap"]),
+    (
+        "negative weight",
+        lambda: _ocp(Q=-I6),
+        InvalidParameterError,
+        ["positive semidefinite", "-1", "nonnegative"],
+    ),
+    (
+        "non-symmetric weight",
+        lambda: _ocp(P=I6 + np.triu(np.ones((6, 6)), 1)),
+        InvalidParameterError,
+        ["symmetric", "(W + W.T) / 2"],
+    ),
+    (
+        "singular R",
+        lambda: _ocp(R=np.zeros(4)),
+        InvalidParameterError,
+        ["positive definite", "positive weight"],
+    ),
+    (
+        "lb > ub",
+        lambda: _ocp(lb=1.0, ub=-1.0),
+        InvalidParameterError,
+        ["lb = 1.0 > ub = -1.0", "swap"],
+    ),
     ("weight of the wrong size", lambda: _ocp(Q=np.eye(5)), DimensionError, ["(6, 6)", "(5, 5)"]),
-    ("x0 of the wrong shape", lambda: SQPSolver(_ocp()).solve(np.zeros(5), np.zeros((6, 6))),
-     DimensionError, ["(6,)", "(5,)"]),
-    ("U0 of the wrong shape", lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)),
-                                                             U0=np.zeros((4, 4))),
-     DimensionError, ["5 x 4", "(4, 4)", "None"]),
-    ("NaN in the reference", lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.full((6, 6), np.nan)),
-     NonFiniteError, ["x_ref", "nan", "finite values"]),
-    ("NaN in the parameters", lambda: FalconParameters(m=float("nan")), InvalidParameterError,
-     ["FalconParameters.m", "nan", "FALCON"]),
-    ("negative damping", lambda: FalconParameters(D_u=-1.0), InvalidParameterError, ["D_u", "-1.0"]),
-    ("plant error <= -1", lambda: FALCON.with_hydrodynamic_error(-2.0), InvalidParameterError,
-     ["-2.0", "0.2 for 20%"]),
-    ("stopping trajectory", lambda: FalconReference(Sinusoid(speed=0.0), FALCON, duration=20.0),
-     TrajectoryError, ["Assumption 1"]),
-    ("unknown trajectory", lambda: trajectory_by_name("nope"), UnknownNameError, ["'nope'", "sine, eight"]),
-    ("unknown controller", lambda: RunConfig(controller="lqr"), UnknownNameError, ["'lqr'", "mdmpc"]),
-    ("unknown backend", lambda: NMPC(VEHICLE, REFERENCE, 5, "gurobi"), UnknownNameError,
-     ["'gurobi'", "installed: osqp"]),
-    ("unknown discretization", lambda: FalconDynamics(FALCON, method="rk45"), UnknownNameError,
-     ["'rk45'", "euler"]),
-    ("NaN in the initial state", lambda: RunConfig(initial_state=(np.nan, 0, 0, 0, 0, 0)),
-     NonFiniteError, ["initial state", "nan"]),
-    ("bad SQP setting", lambda: SQPSettings(max_iter=0), InvalidParameterError, ["max_iter", "got 0"]),
-    ("rDMPC budget <= 0", lambda: RDMPC(VEHICLE, REFERENCE, LAW, t_max=0.0), InvalidParameterError,
-     ["t_max", "got 0.0"]),
+    (
+        "x0 of the wrong shape",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(5), np.zeros((6, 6))),
+        DimensionError,
+        ["(6,)", "(5,)"],
+    ),
+    (
+        "U0 of the wrong shape",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), U0=np.zeros((4, 4))),
+        DimensionError,
+        ["5 x 4", "(4, 4)", "None"],
+    ),
+    (
+        "NaN in the reference",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.full((6, 6), np.nan)),
+        NonFiniteError,
+        ["x_ref", "nan", "finite values"],
+    ),
+    (
+        "NaN in the parameters",
+        lambda: FalconParameters(m=float("nan")),
+        InvalidParameterError,
+        ["FalconParameters.m", "nan", "FALCON"],
+    ),
+    (
+        "negative damping",
+        lambda: FalconParameters(D_u=-1.0),
+        InvalidParameterError,
+        ["D_u", "-1.0"],
+    ),
+    (
+        "plant error <= -1",
+        lambda: FALCON.with_hydrodynamic_error(-2.0),
+        InvalidParameterError,
+        ["-2.0", "0.2 for 20%"],
+    ),
+    (
+        "stopping trajectory",
+        lambda: FalconReference(Sinusoid(speed=0.0), FALCON, duration=20.0),
+        TrajectoryError,
+        ["Assumption 1"],
+    ),
+    (
+        "unknown trajectory",
+        lambda: trajectory_by_name("nope"),
+        UnknownNameError,
+        ["'nope'", "sine, eight"],
+    ),
+    (
+        "unknown controller",
+        lambda: RunConfig(controller="lqr"),
+        UnknownNameError,
+        ["'lqr'", "mdmpc"],
+    ),
+    (
+        "unknown backend",
+        lambda: NMPC(VEHICLE, REFERENCE, 5, "gurobi"),
+        UnknownNameError,
+        ["'gurobi'", "installed: osqp"],
+    ),
+    (
+        "unknown discretization",
+        lambda: FalconDynamics(FALCON, method="rk45"),
+        UnknownNameError,
+        ["'rk45'", "euler"],
+    ),
+    (
+        "NaN in the initial state",
+        lambda: RunConfig(initial_state=(np.nan, 0, 0, 0, 0, 0)),
+        NonFiniteError,
+        ["initial state", "nan"],
+    ),
+    (
+        "bad SQP setting",
+        lambda: SQPSettings(max_iter=0),
+        InvalidParameterError,
+        ["max_iter", "got 0"],
+    ),
+    (
+        "rDMPC budget <= 0",
+        lambda: RDMPC(VEHICLE, REFERENCE, LAW, t_max=0.0),
+        InvalidParameterError,
+        ["t_max", "got 0.0"],
+    ),
 ]
 
 
@@ -93,29 +182,35 @@ def test_bad_input_raises_a_package_error_that_says_how_to_fix_it(what, call, er
 
 
 @pytest.mark.parametrize("controller", _controllers(), ids=lambda c: c.name)
-@pytest.mark.parametrize("t, x, error, fragment", [
-    (0.0, np.zeros(5), DimensionError, "(5,)"),
-    (0.0, np.array([np.nan, 0, 0, 0, 0, 0]), NonFiniteError, "measured state"),
-    (np.inf, np.zeros(6), NonFiniteError, "time t"),
-    (0.0, "x", DimensionError, "numeric"),
-])
+@pytest.mark.parametrize(
+    "t, x, error, fragment",
+    [
+        (0.0, np.zeros(5), DimensionError, "(5,)"),
+        (0.0, np.array([np.nan, 0, 0, 0, 0, 0]), NonFiniteError, "measured state"),
+        (np.inf, np.zeros(6), NonFiniteError, "time t"),
+        (0.0, "x", DimensionError, "numeric"),
+    ],
+)
 def test_every_controller_rejects_a_bad_measurement(controller, t, x, error, fragment):
     with pytest.raises(error, match=fragment.replace("(", r"\(").replace(")", r"\)")):
         controller.command(t, x)
 
 
-@pytest.mark.parametrize("argv, fragment", [
-    (["simulate", "--steps", "ten", "--out", "x"], "invalid int value: 'ten'"),
-    (["simulate", "--dt", "0", "--out", "x"], "dt"),
-    (["simulate", "--plant-error", "nan", "--out", "x"], "plant error"),
-    (["simulate", "--disturbance-scale", "-1", "--out", "x"], "disturbance scale"),
-    (["simulate", "--controller", "rdmpc", "--time-budget", "0", "--out", "x"], "time budget"),
-    (["simulate", "--method", "rk45", "--out", "x"], "invalid choice"),
-    (["solve", "--time", "inf"], "finite"),
-    (["solve", "--trajectory", "circle", "--state", "0,0,0,0,0"], "6 finite comma-separated"),
-    (["solve", "--max-sqp-iter", "0"], "max-sqp-iter"),
-    (["solve", "--backend", "gurobi"], "installed: osqp"),
-])
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["simulate", "--steps", "ten", "--out", "x"], "invalid int value: 'ten'"),
+        (["simulate", "--dt", "0", "--out", "x"], "dt"),
+        (["simulate", "--plant-error", "nan", "--out", "x"], "plant error"),
+        (["simulate", "--disturbance-scale", "-1", "--out", "x"], "disturbance scale"),
+        (["simulate", "--controller", "rdmpc", "--time-budget", "0", "--out", "x"], "time budget"),
+        (["simulate", "--method", "rk45", "--out", "x"], "invalid choice"),
+        (["solve", "--time", "inf"], "finite"),
+        (["solve", "--trajectory", "circle", "--state", "0,0,0,0,0"], "6 finite comma-separated"),
+        (["solve", "--max-sqp-iter", "0"], "max-sqp-iter"),
+        (["solve", "--backend", "gurobi"], "installed: osqp"),
+    ],
+)
 def test_malformed_cli_values_are_one_line_with_status_2(argv, fragment, capsys):
     with pytest.raises(SystemExit) as exc:
         raise SystemExit(main(argv))

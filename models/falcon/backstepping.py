@@ -117,3 +117,53 @@ class Backstepping:
         """Vdot(x, tau) of (25) for a generalized thrust ``tau``."""
         c, d = self.vdot_coefficients(t, x)
         return float(c @ np.asarray(tau) + d)
+
+
+@dataclass(frozen=True)
+class Theorem3Condition:
+    """Condition (26) of Theorem 3 at one initial state: ``lhs < tau_max`` guarantees
+    ``||h(x(t))||_inf <= tau_max`` along the closed loop, hence Algorithm 2's feasibility.
+    """
+
+    chi_norm: float  #: ||chi(0)||_2, chi = [eta~, s]
+    lhs: float  #: left-hand side of (26) (N)
+    tau_max: float  #: (N)
+
+    @property
+    def holds(self) -> bool:
+        """Whether (26) is satisfied."""
+        return bool(self.lhs < self.tau_max)
+
+
+def reference_bounds(reference: FalconReference, duration: float, step: float = 0.01):
+    """eta_d1 = max ||eta_d_dot||_2 and eta_d2 = max ||eta_d_ddot||_2 over [0, duration] s."""
+    a = reference.augment(np.arange(0.0, duration + step, step))
+    return (float(np.max(np.linalg.norm(a["eta_d_dot"], axis=1))),
+            float(np.max(np.linalg.norm(a["eta_d_ddot"], axis=1))))
+
+
+def theorem3_condition(law: Backstepping, x0: np.ndarray, tau_max: float,
+                       eta_bounds: tuple[float, float], t0: float = 0.0) -> Theorem3Condition:
+    """Evaluate (26) for the law's gains and model at ``x(t0) = x0``.
+
+    With m = max inertia, d1 = max linear and d2 = max quadratic damping, k_p and k_d the
+    largest gains and X = ||chi(0)||_2 (the paper's k_n is k_p; Lambda = I, as (26) assumes):
+    ``m v_r1 + (c + d) v_r + sqrt2 (k_p + k_d) X < tau_max`` with
+    ``c = 2 sqrt2 m eta_d1 + 4 sqrt2 m X``, ``d = d1 + d2 (sqrt2 eta_d1 + 2 sqrt2 X)``,
+    ``v_r1 = sqrt2 eta_d2 + 2 eta_d1^2 + (2 sqrt2 + 6 eta_d1) X + 4 X^2`` and
+    ``v_r = sqrt2 (eta_d1 + X)``.
+    """
+    b = law.terms(t0, x0)
+    X = float(np.linalg.norm(np.concatenate([b.eta_err, b.s])))
+    P = law.parameters
+    m = max(P.M_udot, P.M_vdot, P.M_rdot)
+    d1, d2 = max(P.X_u, P.Y_v, P.N_r), max(P.D_u, P.D_v, P.D_r)
+    k_p, k_d = float(np.max(np.diag(law.K_p))), float(np.max(np.diag(law.K_d)))
+    e1, e2 = eta_bounds
+    r2 = np.sqrt(2.0)
+    c = 2 * r2 * m * e1 + 4 * r2 * m * X
+    d = d1 + d2 * (r2 * e1 + 2 * r2 * X)
+    v_r1 = r2 * e2 + 2 * e1**2 + (2 * r2 + 6 * e1) * X + 4 * X**2
+    v_r = r2 * (e1 + X)
+    lhs = m * v_r1 + (c + d) * v_r + r2 * (k_p + k_d) * X
+    return Theorem3Condition(X, float(lhs), float(tau_max))

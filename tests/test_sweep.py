@@ -1,0 +1,147 @@
+"""Sweeps: the process pool and a dask cluster agree, reruns resume, failures are rows."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.sweep import ROWS_FILE, TIMING_COLUMNS, SweepDesign, load_rows, read_table, sweep
+from models.falcon import FALCON, TAU_MAX, Backstepping, FalconReference, FalconVehicle, step
+from models.falcon.backstepping import reference_bounds, theorem3_condition
+from models.trajectories import Sinusoid
+from sqpmpc.cli import main
+from sqpmpc.controllers import BacksteppingController
+from sqpmpc.errors import InvalidParameterError, UnknownNameError
+from sqpmpc.simulation import simulate
+
+SMALL = SweepDesign(
+    controllers=("bsc", "mdmpc"), trajectories=("sine",), seeds=2, steps=20, plant_errors=(0.2,)
+)
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+def _lines(out):
+    return (out / ROWS_FILE).read_text().splitlines()
+
+
+def test_process_pool_and_local_dask_cluster_give_identical_rows(tmp_path):
+    pytest.importorskip("distributed")
+    pool = sweep(SMALL, tmp_path / "pool", workers=2, plots=False)
+    cluster = sweep(SMALL, tmp_path / "dask", workers=2, dask="local", plots=False)
+    assert len(pool) == 4 and not any(r["error"] for r in pool)
+    assert _without_timing(pool) == _without_timing(cluster)
+    assert _without_timing(read_table(tmp_path / "pool")) == _without_timing(pool)
+
+
+def test_rows_carry_inputs_and_metrics_and_seeds_share_offsets(tmp_path):
+    rows = sweep(SMALL, tmp_path, workers=1, plots=False)
+    by_seed = {}
+    for r in rows:
+        offset = tuple(r[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r"))
+        by_seed.setdefault(r["seed"], set()).add(offset)
+        assert r["max_thrust"] <= 500.0 and np.isfinite(r["position_rmse"])
+        assert r["converged"] == (r["final_error"] < 0.05)
+    assert all(len(offsets) == 1 for offsets in by_seed.values()), "controllers share x(0)"
+    assert len({next(iter(o)) for o in by_seed.values()}) == SMALL.seeds
+    assert {r["horizon"] for r in rows if r["controller"] == "bsc"} == {0}
+
+
+def test_rerun_skips_finished_runs_and_runs_only_the_new_ones(tmp_path):
+    sweep(SMALL, tmp_path, workers=1, plots=False)
+    assert len(_lines(tmp_path)) == 4
+    again = sweep(SMALL, tmp_path, workers=1, plots=False)
+    assert len(_lines(tmp_path)) == 4 and len(again) == 4
+    bigger = SweepDesign(**{**SMALL.__dict__, "seeds": 3})
+    rows = sweep(bigger, tmp_path, workers=1, plots=False)
+    assert len(_lines(tmp_path)) == 6 and len(rows) == 6
+
+
+def test_a_torn_last_line_is_ignored_and_that_run_redone(tmp_path):
+    sweep(SMALL, tmp_path, workers=1, plots=False)
+    lines = _lines(tmp_path)
+    (tmp_path / ROWS_FILE).write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:25])
+    assert len(load_rows(tmp_path)) == 3
+    rows = sweep(SMALL, tmp_path, workers=1, plots=False)
+    assert len(rows) == 4 and len(load_rows(tmp_path)) == 4
+
+
+def test_a_failing_run_is_recorded_with_its_error_and_the_sweep_goes_on(tmp_path):
+    # Backends are a property of the worker, so an unknown one fails that run only.
+    design = SweepDesign(controllers=("mdmpc",), backends=("osqp", "no-such-solver"), steps=10)
+    rows = sweep(design, tmp_path, workers=2, fmt="csv")
+    failed = [r for r in rows if r["error"]]
+    assert len(rows) == 2 and len(failed) == 1
+    assert failed[0]["backend"] == "no-such-solver" and "UnknownNameError" in failed[0]["error"]
+    ok = next(r for r in rows if not r["error"])
+    assert np.isfinite(ok["position_rmse"])
+    assert (tmp_path / "results.csv").exists() and (tmp_path / "region_of_attraction.png").exists()
+
+
+def test_cli_example_gives_one_row_per_run(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert (
+        main(
+            [
+                "sweep",
+                "--controllers",
+                "bsc,mdmpc",
+                "--trajectories",
+                "sine,eight",
+                "--seeds",
+                "3",
+                "--plant-error",
+                "0.2",
+                "--steps",
+                "15",
+                "--workers",
+                "2",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    rows = read_table(out)
+    assert len(rows) == 12
+    assert json.loads((out / "design.json").read_text())["seeds"] == 3
+
+
+@pytest.mark.parametrize(
+    "changes, error, fragment",
+    [
+        ({"controllers": ("lqr",)}, UnknownNameError, "'lqr'"),
+        ({"trajectories": ("spiral",)}, UnknownNameError, "'spiral'"),
+        ({"plant_errors": (0.8,)}, InvalidParameterError, "[0, 0.5]"),
+        ({"seeds": 0}, InvalidParameterError, "seeds"),
+        ({"horizons": ()}, InvalidParameterError, "empty"),
+    ],
+)
+def test_bad_designs_are_rejected(changes, error, fragment):
+    with pytest.raises(error, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        SweepDesign(**changes)
+
+
+def test_where_theorem_3_condition_holds_the_law_stays_within_tau_max():
+    # (26) is very conservative: it holds only for a slow reference and a small offset.
+    reference = FalconReference(Sinusoid(speed=0.05, amplitude=0.05, frequency=0.1), FALCON, 32)
+    law = Backstepping(reference)
+    bounds = reference_bounds(reference, 30.0)
+    x0 = reference.states(0.0)[0] + np.array([0.02, -0.02, 0, 0, 0, 0])
+    condition = theorem3_condition(law, x0, TAU_MAX, bounds)
+    assert condition.holds
+    far = theorem3_condition(law, x0 + np.array([0.5, 0, 0, 0, 0, 0]), TAU_MAX, bounds)
+    assert far.chi_norm > condition.chi_norm and far.lhs > condition.lhs
+    result = simulate(
+        lambda x, tau: step(x, tau),
+        BacksteppingController(FalconVehicle(), law),
+        reference,
+        x0,
+        300,
+        0.1,
+    )
+    h = np.array([law.law(t, x) for t, x in zip(result.t, result.x, strict=True)])
+    assert np.max(np.abs(h)) <= TAU_MAX
