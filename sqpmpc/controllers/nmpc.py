@@ -30,9 +30,20 @@ def centralized_ocp(vehicle: Vehicle, horizon: int) -> OCP:
                vehicle.P, -vehicle.thrust_limit, vehicle.thrust_limit)
 
 
+#: Closed-loop minimal step (0.15 N of a 500 N limit): with the shifted warm start a
+#: second QP's step is usually 1e-4..3e-4, so this saves a third QP that would move the
+#: applied thrust by less than 0.15 N (`sqpmpc bench` reports the distance to IPOPT).
+CLOSED_LOOP_STEP_TOL = 3e-4
+
+
 def controller_settings(settings: SQPSettings | None) -> SQPSettings:
-    """SQP settings for closed-loop use: the status is recorded instead of warned."""
-    return replace(settings or SQPSettings(), warn=False)
+    """SQP settings for closed-loop use: the status is recorded instead of warned.
+
+    Without explicit settings the minimal step is :data:`CLOSED_LOOP_STEP_TOL`.
+    """
+    if settings is None:
+        settings = SQPSettings(step_tol=CLOSED_LOOP_STEP_TOL)
+    return replace(settings, warn=False)
 
 
 class NMPC:

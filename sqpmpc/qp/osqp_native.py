@@ -34,8 +34,10 @@ class OSQPSettings:
     #: the step time on the Falcon problems and the SQP iterations refine the step anyway
     polishing: bool = False
     adaptive_rho: bool = True  #: rho adaptation
-    scaling: int = 10  #: Ruiz equilibration passes
-    check_termination: int = 25  #: ADMM iterations between termination checks
+    #: Ruiz equilibration passes; the engine already scales each input by its bound range,
+    #: and every pass is redone at each update(Px=) (13 us with 10 passes, 6 with 1)
+    scaling: int = 1
+    check_termination: int = 5  #: ADMM iterations between termination checks
 
     def __post_init__(self) -> None:
         for name in ("eps_abs", "eps_rel"):
@@ -65,12 +67,18 @@ class OSQPBackend:
 
     name = "osqp"
 
-    def __init__(self, settings: OSQPSettings | None = None) -> None:
+    def __init__(self, settings: OSQPSettings | None = None, direct: bool = True) -> None:
         self.settings = settings or OSQPSettings()
         self.eps = self.settings.eps_abs
         self._solver = None
+        self._ext = None
         self._shape: tuple[int, int] | None = None
         self.setups = 0  #: how many times a workspace was set up (a test checks it stays 1)
+        #: Call the compiled solver object under ``osqp.OSQP`` directly after setup. The
+        #: Python wrapper's update() and solve() cost about 35 us per QP at n = 20 (an
+        #: importlib lookup per bound, a namespace of every info field), more than the
+        #: ADMM iterations; the calls made are the wrapper's own (osqp 1.x).
+        self.direct = bool(direct)
 
     def _setup(self, H, q, lb, ub, G, h, n, m) -> None:
         rows, cols = np.triu_indices(n)
@@ -89,6 +97,12 @@ class OSQPBackend:
         opts = asdict(self.settings)
         self._solver = osqp.OSQP()
         self._solver.setup(P=P, q=q, A=A, l=l, u=u, verbose=False, warm_starting=True, **opts)
+        ext = getattr(self._solver, "_solver", None)
+        usable = all(hasattr(ext, name) for name in ("update_data_vec", "update_data_mat",
+                                                       "warm_start", "solve", "info", "solution"))
+        self._ext = ext if self.direct and usable else None
+        self._infinity = float(osqp.constant("OSQP_INFTY"))
+        self._zeros = np.zeros(n), np.zeros(n + m)
         self._shape = (n, m)
         self.setups += 1
 
@@ -110,6 +124,8 @@ class OSQPBackend:
         """Solve, setting up on first use and updating on every later call."""
         n = q.size
         m = 0 if G is None else G.shape[0]
+        if self._ext is not None and self._shape == (n, m):
+            return self._solve_direct(H, q, lb, ub, G, h, x0, y0, m)
         try:
             if self._shape != (n, m):
                 self._setup(H, q, lb, ub, G, h, n, m)
@@ -130,3 +146,26 @@ class OSQPBackend:
             status = QPStatus.FAILED
         return QPSolution(x=x, y=res.y if x is not None else None, status=status,
                           iterations=int(res.info.iter), message=res.info.status)
+
+    def _solve_direct(self, H, q, lb, ub, G, h, x0, y0, m) -> QPSolution:
+        """The same update, warm start and solve on the compiled solver object."""
+        ext, inf = self._ext, self._infinity
+        l, u = self._limits(lb, ub, h, m)
+        try:
+            ext.update_data_vec(q=q, l=np.maximum(l, -inf), u=np.minimum(u, inf))
+            ext.update_data_mat(P_x=H[self._triu], P_i=None,
+                                A_x=self._a_data(G, q.size, m) if m else None, A_i=None)
+            ext.warm_start(self._zeros[0] if x0 is None else x0,
+                           self._zeros[1] if y0 is None else y0)
+            ext.solve()
+        except (ValueError, RuntimeError) as exc:
+            raise BackendError(f"OSQP failed: {exc}") from exc
+        info = ext.info
+        status = _STATUS.get(info.status, QPStatus.FAILED)
+        x = ext.solution.x
+        if status.usable and not np.all(np.isfinite(x)):
+            status = QPStatus.FAILED
+        if not status.usable:
+            return QPSolution(None, None, status, int(info.iter), info.status)
+        return QPSolution(x=x.copy(), y=ext.solution.y.copy(), status=status,
+                          iterations=int(info.iter), message=info.status)
