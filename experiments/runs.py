@@ -38,6 +38,7 @@ class RunConfig:
     adapt_horizon: bool = False  #: rDMPC also adapts N
     dt: float = 0.1  #: sampling period (s)
     method: str = "euler"  #: discretization of model and plant
+    formulation: str = "auto"  #: QP of each SQP iteration: condensed, sparse or auto
     extra: dict = field(default_factory=dict, compare=False)  #: free-form labels for summary.json
 
     def __post_init__(self) -> None:
@@ -61,18 +62,18 @@ class RunConfig:
 def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: FalconReference,
                      law: Backstepping):
     """The controller named by ``config``."""
-    N, backend = config.horizon, config.backend
+    N, backend, form = config.horizon, config.backend, config.formulation
     if config.controller == "bsc":
         return BacksteppingController(vehicle, law)
     if config.controller == "nmpc":
-        return NMPC(vehicle, reference, N, backend, safe_law=law)
+        return NMPC(vehicle, reference, N, backend, safe_law=law, formulation=form)
     if config.controller == "dmpc":
         return DMPC(vehicle, reference, N, backend, delayed_neighbours=config.delayed_neighbours,
-                    safe_law=law)
+                    safe_law=law, formulation=form)
     if config.controller == "mdmpc":
-        return MDMPC(vehicle, reference, law, N, backend)
+        return MDMPC(vehicle, reference, law, N, backend, formulation=form)
     return RDMPC(vehicle, reference, law, N, backend, t_max=config.time_budget,
-                 adapt_horizon=config.adapt_horizon)
+                 adapt_horizon=config.adapt_horizon, formulation=form)
 
 
 def run(config: RunConfig, progress=None) -> SimulationResult:
@@ -102,6 +103,7 @@ def run(config: RunConfig, progress=None) -> SimulationResult:
         "delayed_neighbours": config.delayed_neighbours,
         "time_budget": config.time_budget if config.controller == "rdmpc" else None,
         "method": config.method,
+        "formulation": None if config.controller == "bsc" else config.formulation,
         "thrust_limit": vehicle.thrust_limit,
         **config.extra,
     }

@@ -10,7 +10,7 @@ from sqpmpc.validation import as_array, positive_float, positive_int
 
 
 def solve_once(trajectory: str, time: float, state, horizon: int, backend: str = "osqp",
-               max_sqp_iter: int = 50) -> dict:
+               max_sqp_iter: int = 50, formulation: str = "auto") -> dict:
     """Solve (8) at time ``time`` (s) from ``state``; stage k tracks x_d(time + k delta).
 
     The initial guess is B+ tau_d along the horizon, clipped, as at a controller's first step.
@@ -22,7 +22,8 @@ def solve_once(trajectory: str, time: float, state, horizon: int, backend: str =
     reference = FalconReference(trajectory_by_name(trajectory), FALCON,
                                 duration=time + (horizon + 1) * vehicle.dt + 1.0)
     settings = SQPSettings(max_iter=positive_int(max_sqp_iter, "max-sqp-iter"))
-    result = NMPC(vehicle, reference, horizon, backend, settings).plan(time, x0)
+    nmpc = NMPC(vehicle, reference, horizon, backend, settings, formulation=formulation)
+    result = nmpc.plan(time, x0)
     return {
         "status": result.status.value,
         "message": result.message,
@@ -33,6 +34,7 @@ def solve_once(trajectory: str, time: float, state, horizon: int, backend: str =
         "qp_iter": result.qp_iterations,
         "kkt": result.kkt,
         "solve_ms": result.timings["total"] * 1e3,
+        "formulation": nmpc.solver.formulation,
         "timings_ms": {k: v * 1e3 for k, v in result.timings.items()},
         "flops": result.flops,
     }

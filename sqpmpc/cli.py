@@ -74,6 +74,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
     p.add_argument("--dt", type=float, default=d.dt, help="sampling period delta (s, default: 0.1)")
+    p.add_argument("--formulation", default=d.formulation, choices=("condensed", "sparse", "auto"),
+                   help="QP of each SQP iteration (default: auto, sparse for N >= 12 with 4 inputs)")
 
 
 def _simulate(args) -> int:
@@ -101,7 +103,7 @@ def _solve(args) -> int:
     from experiments.single_solve import solve_once
 
     out = solve_once(args.trajectory, args.time, args.state, args.horizon, args.backend,
-                     args.max_sqp_iter)
+                     args.max_sqp_iter, args.formulation)
     if args.json:
         print(json.dumps(out))
     else:
@@ -166,6 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=int, default=5)
     p.add_argument("--backend", default="osqp")
     p.add_argument("--max-sqp-iter", type=int, default=50)
+    p.add_argument("--formulation", default="auto", choices=("condensed", "sparse", "auto"),
+                   help="QP of each SQP iteration (default: auto, sparse for N >= 12)")
     p.add_argument("--json", action="store_true", help="print the solution as JSON")
     p.set_defaults(func=_solve)
 

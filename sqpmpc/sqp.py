@@ -15,10 +15,11 @@ from enum import Enum
 import numpy as np
 
 from . import condensing
-from .errors import DimensionError, InvalidParameterError
+from .errors import DimensionError, InvalidParameterError, unknown_name
 from .flops import sqp_flops
 from .ocp import OCP
-from .qp import QPBackend, make_backend
+from .qp import OSQPBackend, QPBackend, make_backend
+from .sparse import SparseOSQP, SparseStructure, sparse_terms
 from .validation import positive_float, positive_int
 
 #: Feasibility tolerance of the general rows G U <= g at the initial guess.
@@ -97,6 +98,36 @@ class SQPResult:
         return int(sum(i for i in self.qp_iterations if i is not None))
 
 
+#: Formulations of the QP of each SQP iteration.
+FORMULATIONS = ("condensed", "sparse", "auto")
+#: ``auto`` takes the sparse QP from this horizon on, for problems with at least
+#: SPARSE_MIN_INPUTS inputs a stage. Measured by `sqpmpc bench` (horizon scaling): the
+#: Falcon NMPC (4 inputs) crosses over between N = 10 and 12; the one-input subproblems
+#: of the distributed controllers are faster condensed at every N up to 80.
+SPARSE_FROM_HORIZON = 12
+SPARSE_MIN_INPUTS = 2
+
+
+def choose_formulation(formulation: str, horizon: int, n_inputs: int, backend: QPBackend) -> str:
+    """``condensed`` or ``sparse``; ``auto`` picks by problem size on native OSQP."""
+    if formulation not in FORMULATIONS:
+        raise unknown_name("QP formulation", formulation, FORMULATIONS)
+    native = isinstance(backend, OSQPBackend)
+    if formulation == "auto":
+        large = horizon >= SPARSE_FROM_HORIZON and n_inputs >= SPARSE_MIN_INPUTS
+        return "sparse" if native and large else "condensed"
+    if formulation == "sparse" and not native:
+        raise InvalidParameterError(
+            f"the sparse formulation runs on native OSQP, got backend {backend.name!r}; "
+            "pass backend='osqp' or formulation='condensed'")
+    return formulation
+
+
+def _finite(model) -> bool:
+    parts = model if isinstance(model, tuple) else (model,)
+    return all(bool(np.all(np.isfinite(p))) for p in parts)
+
+
 class SQPSolver:
     """Solve one OCP structure repeatedly; the QP workspace is kept between solves.
 
@@ -108,10 +139,14 @@ class SQPSolver:
         ``osqp`` (native) or any name of :func:`sqpmpc.qp.available_backends`.
     settings : SQPSettings
         Loop settings.
+    formulation : str
+        QP of each iteration: ``condensed`` (dense, N nu variables), ``sparse`` (states
+        kept as variables, banded; native OSQP only, see :mod:`sqpmpc.sparse`) or
+        ``auto`` (sparse for large problems, see :data:`SPARSE_FROM_HORIZON`).
     """
 
     def __init__(self, ocp: OCP, backend: str | QPBackend = "osqp",
-                 settings: SQPSettings | None = None) -> None:
+                 settings: SQPSettings | None = None, formulation: str = "condensed") -> None:
         self.ocp = ocp
         self.backend = make_backend(backend)
         self.settings = settings or SQPSettings()
@@ -122,6 +157,12 @@ class SQPSolver:
         self._W = np.ascontiguousarray(ocp.stage_weights)
         self._R = np.ascontiguousarray(ocp.R)
         self._duals: np.ndarray | None = None
+        self.formulation = choose_formulation(formulation, ocp.horizon, ocp.nu, self.backend)
+        self._sparse = None
+        if self.formulation == "sparse":
+            structure = SparseStructure(ocp.horizon, ocp.nx, ocp.nu, ocp.n_general, self._W,
+                                        self._R, self.scale)
+            self._sparse = SparseOSQP(structure, self.backend.settings)
 
     def solve(self, x0, x_ref, u_ref=None, params=None, G=None, g=None, U0=None,
               max_iter: int | None = None, *, check: bool = True) -> SQPResult:
@@ -158,10 +199,9 @@ class SQPSolver:
                             self._duals.size == N * nu + ocp.n_general) else None
 
         t0 = time.perf_counter()
-        X, A, B = dyn.linearize(x0, U, params)
-        J, grad, H = condensing.condense(X, A, B, U, x_ref, u_ref, W, R)
+        X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
         t_lin += time.perf_counter() - t0
-        if not (np.isfinite(J) and np.all(np.isfinite(grad)) and np.all(np.isfinite(H))):
+        if not (np.isfinite(J) and np.all(np.isfinite(grad)) and _finite(model)):
             return self._result(SQPStatus.NUMERICAL_ERROR, "NaN or inf in the model at the "
                                 "initial guess", U, X, J, qp_iters, kkt, t_lin, t_qp, t_ls, t_start, y)
         Gs = None if G is None else G * scale
@@ -169,12 +209,11 @@ class SQPSolver:
         while iteration < max_iter:
             iteration += 1
             t0 = time.perf_counter()
-            Hs = H * self._scale_outer
             gs = grad * scale
             u_flat = U.ravel()
             h = None if G is None else g - G @ u_flat
-            qp = self.backend.solve(Hs, gs, (lb.ravel() - u_flat) / scale,
-                                    (ub.ravel() - u_flat) / scale, Gs, h, None, y)
+            qp = self._qp(model, gs, (lb.ravel() - u_flat) / scale, (ub.ravel() - u_flat) / scale,
+                          Gs, h, y)
             t_qp += time.perf_counter() - t0
             qp_iters.append(qp.iterations)
             if not qp.status.usable or qp.x is None or not np.all(np.isfinite(qp.x)):
@@ -189,7 +228,7 @@ class SQPSolver:
                 if Gs is not None:
                     residual += Gs.T @ y[N * nu:]
             else:
-                residual = Hs @ dz
+                residual = self._hessian_product(model, dz)
             kkt = float(np.max(np.abs(residual)))
             step = float(np.max(np.abs(dz)))
             if feasible and kkt <= s.kkt_tol * max(1.0, abs(J)):
@@ -224,20 +263,22 @@ class SQPSolver:
                 message = f"no sufficient decrease along QP direction {iteration} (slope {slope:.2e})"
                 break
             U, feasible = U_try, True
-            if alpha == 1.0 and step <= s.step_tol:
-                # A full step this small leaves a smaller one for the next QP: stop here
-                # rather than pay a QP to confirm it.
+            stalled = alpha < 1.0 and J - J_try <= DECREASE_RTOL * max(1.0, abs(J))
+            if step <= s.step_tol or stalled:
+                # A full step this small leaves a smaller one for the next QP: stop rather
+                # than pay a QP to confirm it. A cut step that no longer lowers the cost is
+                # the QP's own inexactness: another QP would return it again.
                 X, J = X_try, J_try
                 status = SQPStatus.MINIMAL_STEP
-                message = f"full step {step:.2e} after {iteration} QPs"
+                message = (f"step {alpha * step:.2e} (alpha {alpha:.2g}) after {iteration} QPs"
+                           + (", no further decrease" if stalled else ""))
                 break
             if iteration == max_iter:
                 X, J = X_try, J_try
                 message = f"stopped at i_SQP,max = {max_iter}"
                 break
             t0 = time.perf_counter()
-            X, A, B = dyn.linearize(x0, U, params)
-            J, grad, H = condensing.condense(X, A, B, U, x_ref, u_ref, W, R)
+            X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
             t_lin += time.perf_counter() - t0
             if not np.isfinite(J):
                 status, message = SQPStatus.NUMERICAL_ERROR, "NaN or inf in the model"
@@ -246,6 +287,25 @@ class SQPSolver:
             message += " (the initial guess violates G U <= g)"
         self._duals = y
         return self._result(status, message, U, X, J, qp_iters, kkt, t_lin, t_qp, t_ls, t_start, y)
+
+    def _model(self, x0, U, params, x_ref, u_ref):
+        """Linearize at U: ``(X, J, gradient, QP data)`` of the formulation in use."""
+        X, A, B = self.ocp.dynamics.linearize(x0, U, params)
+        if self._sparse is None:
+            J, grad, H = condensing.condense(X, A, B, U, x_ref, u_ref, self._W, self._R)
+            return X, J, grad, H
+        J, grad, q, values = sparse_terms(X, A, B, U, x_ref, u_ref, self._W, self._R, self.scale)
+        return X, J, grad, (q, values)
+
+    def _qp(self, model, gs, lbs, ubs, Gs, h, y):
+        """The QP in the scaled input steps, condensed (dense) or sparse."""
+        if self._sparse is None:
+            return self.backend.solve(model * self._scale_outer, gs, lbs, ubs, Gs, h, None, y)
+        return self._sparse.solve(model[0], model[1], lbs, ubs, Gs, h)
+
+    def _hessian_product(self, model, dz):
+        """Hs dz, for a backend that returns no duals (condensed only: sparse gives duals)."""
+        return (model * self._scale_outer) @ dz
 
     def _result(self, status, message, U, X, J, qp_iters, kkt, t_lin, t_qp, t_ls, t_start, y):
         measured, a_priori = sqp_flops(self.ocp.n_decision, qp_iters, self.backend.eps)
@@ -261,6 +321,7 @@ class SQPSolver:
 
 
 def solve(ocp: OCP, x0, x_ref, u_ref=None, params=None, G=None, g=None, U0=None, *,
-          backend: str | QPBackend = "osqp", settings: SQPSettings | None = None) -> SQPResult:
+          backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
+          formulation: str = "condensed") -> SQPResult:
     """Solve one OCP instance from scratch (a new QP workspace); see :class:`SQPSolver`."""
-    return SQPSolver(ocp, backend, settings).solve(x0, x_ref, u_ref, params, G, g, U0)
+    return SQPSolver(ocp, backend, settings, formulation).solve(x0, x_ref, u_ref, params, G, g, U0)

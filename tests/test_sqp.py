@@ -11,6 +11,7 @@ from sqpmpc.condensing import condense, cost
 from sqpmpc.errors import DimensionError, InvalidParameterError, UnknownNameError
 from sqpmpc.flops import a_priori_ip_iterations, qp_flops, sqp_flops
 from sqpmpc.qp import OSQPBackend, OSQPSettings, available_backends, make_backend
+from sqpmpc.sparse import sparse_terms
 
 from .problems import LinearDynamics, falcon_instance
 
@@ -124,9 +125,10 @@ def _slsqp(ocp, x0, x_ref, U0):
     return res.fun
 
 
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
 @pytest.mark.parametrize("horizon", [1, 2, 5, 10])
 @pytest.mark.parametrize("case", ["near", "far"])
-def test_cost_matches_an_independent_nlp_solver(horizon, case):
+def test_cost_matches_an_independent_nlp_solver(horizon, case, formulation):
     rng = np.random.default_rng(horizon + (0 if case == "near" else 100))
     for trial in range(3):
         trajectory = ["sine", "eight"][trial % 2]
@@ -140,7 +142,8 @@ def test_cost_matches_an_independent_nlp_solver(horizon, case):
         x0 = x_d + rng.uniform(-1, 1, 6) * spread
         x_ref = ref.states(t + np.arange(horizon + 1) * 0.1, x0)
         U0 = np.zeros((horizon, 4))
-        ours = solve(ocp, x0, x_ref, U0=U0, backend=accurate_osqp(), settings=TIGHT)
+        ours = solve(ocp, x0, x_ref, U0=U0, backend=accurate_osqp(), settings=TIGHT,
+                     formulation=formulation)
         theirs = _slsqp(ocp, x0, x_ref, U0)
         assert ours.status.converged
         assert ours.cost <= theirs * (1 + 1e-6) + 1e-9
@@ -204,6 +207,50 @@ def test_direct_osqp_calls_match_the_public_interface(with_row):
     for fast, public in zip(*results, strict=True):
         assert fast.qp_iterations == public.qp_iterations
         np.testing.assert_array_equal(fast.U, public.U)
+
+
+@pytest.mark.parametrize("horizon", [1, 3, 12])
+def test_sparse_terms_match_the_condensed_cost_and_gradient(horizon):
+    ocp, x0, x_ref = falcon_instance("eight", horizon, 2.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    U = np.random.default_rng(horizon).uniform(-400, 400, (horizon, 4))
+    params = np.zeros((horizon, 9))
+    X, A, Bm = ocp.dynamics.linearize(x0, U, params)
+    J, g, _ = condense(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
+    scale = np.full(4 * horizon, 500.0)
+    J_s, g_s, q, _ = sparse_terms(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights,
+                                  ocp.R, scale)
+    assert J_s == pytest.approx(J, rel=1e-12)
+    np.testing.assert_allclose(g_s, g, rtol=1e-10, atol=1e-8 * np.abs(g).max())
+    assert q.size == horizon * (4 + 6)
+
+
+@pytest.mark.parametrize("n_general", [0, 1])
+def test_sparse_and_condensed_formulations_give_the_same_solution(n_general):
+    ocp, x0, x_ref = falcon_instance("sine", 15, 4.0, x0=[1.0, -0.5, 0.5, 0.2, 0.0, 0.0])
+    if n_general:
+        ocp = OCP(ocp.dynamics, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub, n_general=1)
+    G = np.ones((1, 60)) if n_general else None
+    g = np.array([-200.0]) if n_general else None
+    dense = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT)
+    banded = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT,
+                   formulation="sparse")
+    assert dense.status.usable and banded.status.usable
+    assert banded.cost == pytest.approx(dense.cost, rel=1e-9)
+    np.testing.assert_allclose(banded.U, dense.U, atol=0.05)  # N; the cost is flat there
+    if n_general:
+        assert (G @ banded.U.ravel())[0] <= g[0] + 1e-6
+
+
+def test_formulation_choice_and_its_errors():
+    ocp, _, _ = falcon_instance("sine", 12, 0.0)
+    assert SQPSolver(ocp, "osqp", formulation="auto").formulation == "sparse"
+    assert SQPSolver(falcon_instance("sine", 5, 0.0)[0], formulation="auto").formulation == "condensed"
+    with pytest.raises(UnknownNameError, match="'banded'"):
+        SQPSolver(ocp, formulation="banded")
+    if "daqp" in available_backends():
+        with pytest.raises(InvalidParameterError, match="native OSQP"):
+            SQPSolver(ocp, "daqp", formulation="sparse")
+        assert SQPSolver(ocp, "daqp", formulation="auto").formulation == "condensed"
 
 
 def test_flops_model_by_hand_for_twenty_decision_variables():

@@ -31,14 +31,14 @@ class _Subproblem:
     """The OCP of one subsystem, set up once per horizon."""
 
     def __init__(self, vehicle: Vehicle, sub: Subsystem, horizon: int, n_general: int,
-                 backend, settings) -> None:
+                 backend, settings, formulation: str) -> None:
         idx = np.asarray(sub.states)
         self.sub = sub
         self.idx = idx
         self.ocp = OCP(vehicle.subsystem_dynamics(sub), horizon, vehicle.Q[np.ix_(idx, idx)],
                        np.array([[vehicle.r_weight]]), vehicle.P[np.ix_(idx, idx)],
                        -vehicle.force_limit, vehicle.force_limit, n_general=n_general)
-        self.solver = SQPSolver(self.ocp, backend, settings)
+        self.solver = SQPSolver(self.ocp, backend, settings, formulation)
 
 
 class DMPC:
@@ -60,6 +60,8 @@ class DMPC:
         small, thread hand-off costs more than it saves (see ``sqpmpc bench``).
     safe_law : LyapunovDesign, optional
         Auxiliary law for the safe command.
+    formulation : str
+        QP formulation of every subproblem and of step 1 (see :class:`NMPC`).
     """
 
     name = "dmpc"
@@ -69,7 +71,7 @@ class DMPC:
     def __init__(self, vehicle: Vehicle, reference: Reference, horizon: int = 5,
                  backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
                  delayed_neighbours: bool = False, parallel: bool = False,
-                 safe_law: LyapunovDesign | None = None) -> None:
+                 safe_law: LyapunovDesign | None = None, formulation: str = "auto") -> None:
         self.vehicle = vehicle
         self.reference = reference
         self.horizon = positive_int(horizon, "horizon N")
@@ -78,6 +80,7 @@ class DMPC:
         self.delayed_neighbours = bool(delayed_neighbours)
         self.parallel = bool(parallel)
         self.law = safe_law
+        self.formulation = formulation
         self.safe = SafeCommand(vehicle, safe_law)
         self._problems: dict[int, list[_Subproblem]] = {}
         self._init: dict[int, NMPC] = {}
@@ -90,7 +93,8 @@ class DMPC:
         if horizon not in self._problems:
             rows = 1 if self.uses_contraction else 0
             self._problems[horizon] = [
-                _Subproblem(self.vehicle, sub, horizon, rows, self.backend, self.settings)
+                _Subproblem(self.vehicle, sub, horizon, rows, self.backend, self.settings,
+                            self.formulation)
                 for sub in self.vehicle.subsystems]
         return self._problems[horizon]
 
@@ -98,7 +102,7 @@ class DMPC:
         """Step 1: the centralized problem (7) that initializes the assumed thrusts."""
         if horizon not in self._init:
             self._init[horizon] = NMPC(self.vehicle, self.reference, horizon, self.backend,
-                                       self.settings, self.law)
+                                       self.settings, self.law, self.formulation)
         return self._init[horizon]
 
     def reset(self) -> None:
@@ -258,8 +262,9 @@ class MDMPC(DMPC):
 
     def __init__(self, vehicle: Vehicle, reference: Reference, law: LyapunovDesign,
                  horizon: int = 5, backend: str | QPBackend = "osqp",
-                 settings: SQPSettings | None = None) -> None:
-        super().__init__(vehicle, reference, horizon, backend, settings, safe_law=law)
+                 settings: SQPSettings | None = None, formulation: str = "auto") -> None:
+        super().__init__(vehicle, reference, horizon, backend, settings, safe_law=law,
+                         formulation=formulation)
 
     def _solve_all(self, t, x, times, x_ref, probs, max_iter):
         horizon = times.size - 1
@@ -330,8 +335,8 @@ class RDMPC(MDMPC):
                  settings: SQPSettings | None = None, t_max: float = 0.1,
                  i_max: int = 500, alpha: float = 0.5, delta_i1: int = 10, delta_i2: int = 10,
                  adapt_horizon: bool = False, min_horizon: int = 1, clock=time.perf_counter,
-                 apply_late: bool = False) -> None:
-        super().__init__(vehicle, reference, law, horizon, backend, settings)
+                 apply_late: bool = False, formulation: str = "auto") -> None:
+        super().__init__(vehicle, reference, law, horizon, backend, settings, formulation)
         self.t_max = positive_float(t_max, "t_max (s)")
         self.i_max_initial = positive_int(i_max, "initial i_SQP,max")
         if not 0.0 <= alpha < 1.0:

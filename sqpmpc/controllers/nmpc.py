@@ -61,18 +61,21 @@ class NMPC:
         SQP loop settings.
     safe_law : LyapunovDesign, optional
         Auxiliary law for the safe command when a solve fails.
+    formulation : str
+        QP of each SQP iteration: ``condensed``, ``sparse`` (states kept, banded) or
+        ``auto`` (sparse from :data:`sqpmpc.sqp.SPARSE_FROM_HORIZON` on native OSQP).
     """
 
     name = "nmpc"
 
     def __init__(self, vehicle: Vehicle, reference: Reference, horizon: int = 5,
                  backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
-                 safe_law: LyapunovDesign | None = None) -> None:
+                 safe_law: LyapunovDesign | None = None, formulation: str = "auto") -> None:
         self.horizon = positive_int(horizon, "horizon N")
         self.vehicle = vehicle
         self.reference = reference
         self.ocp = centralized_ocp(vehicle, self.horizon)
-        self.solver = SQPSolver(self.ocp, backend, controller_settings(settings))
+        self.solver = SQPSolver(self.ocp, backend, controller_settings(settings), formulation)
         self.safe = SafeCommand(vehicle, safe_law)
         self._steps = np.arange(self.horizon + 1) * vehicle.dt
         self._U: np.ndarray | None = None

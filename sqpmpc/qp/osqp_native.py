@@ -34,9 +34,9 @@ class OSQPSettings:
     #: the step time on the Falcon problems and the SQP iterations refine the step anyway
     polishing: bool = False
     adaptive_rho: bool = True  #: rho adaptation
-    #: Ruiz equilibration passes; the engine already scales each input by its bound range,
-    #: and every pass is redone at each update(Px=) (13 us with 10 passes, 6 with 1)
-    scaling: int = 1
+    #: Ruiz equilibration passes, redone at each update(Px=) (13 us with 10 passes, 6 with
+    #: 1 at n = 20); one pass would suit NMPC but costs the subproblems 10x ADMM iterations
+    scaling: int = 10
     check_termination: int = 5  #: ADMM iterations between termination checks
 
     def __post_init__(self) -> None:

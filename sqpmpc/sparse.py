@@ -1,0 +1,203 @@
+"""The sparse QP of an SQP iteration: states as decision variables, dynamics as banded rows.
+
+Condensing eliminates the states and leaves a dense QP in the N nu inputs, whose
+factorization costs O((N nu)^3). Kept as decision variables, the states give the QP of
+multiple shooting,
+
+    min  1/2 z^T P z + q^T z      z = [du_0, dx_1, du_1, dx_2, ..., du_{N-1}, dx_N]
+    s.t. dx_{k+1} - A_k dx_k - B_k du_k = 0,   lb - u <= du <= ub - u,   G du <= g - G u,
+
+with P = blockdiag(2 R, 2 W_1, ..., 2 R, 2 W_N) constant and a banded constraint matrix,
+so OSQP's sparse factorization costs O(N (nx + nu)^3). The linearization point is the
+simulated trajectory (the defects are zero), so the QP has the same solution as the
+condensed one and the SQP iterates, line search and statuses are unchanged; only the
+cost of each QP differs. The inputs are scaled by their bound range, as in condensing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from .errors import BackendError
+from .qp.base import QPSolution, QPStatus
+from .qp.osqp_native import _STATUS, OSQPSettings
+
+
+@njit(cache=True, nogil=True)
+def sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale):
+    """Return ``(J, gradient in U (N nu,), q (N (nu + nx),), constraint values)``.
+
+    The gradient is the condensed one, by the adjoint recursion
+    ``lam_N = 2 W_N e_N``, ``lam_k = 2 W_k e_k + A_k^T lam_{k+1}``,
+    ``dJ/du_k = 2 R (u_k - v_k) + B_k^T lam_{k+1}``. The constraint values follow the
+    order of :meth:`SparseStructure.entries`: per stage the identity of dx_{k+1},
+    then -B_k S_k and, from k = 1, -A_k (both row-major); then the input bounds.
+    """
+    N, nu = U.shape
+    nx = X.shape[1]
+    width = nu + nx
+    q = np.empty(N * width)
+    grad = np.empty(N * nu)
+    n_dyn = N * nx + N * nx * nu + (N - 1) * nx * nx
+    values = np.empty(n_dyn + N * nu)
+    J = 0.0
+    lam = np.zeros(nx)
+    for k in range(N, -1, -1):
+        e = X[k] - X_ref[k]
+        We = W[k] @ e
+        J += e @ We
+        if k < N:
+            du = U[k] - U_ref[k]
+            Rdu = R @ du
+            J += du @ Rdu
+            g_u = 2.0 * Rdu + B[k].T @ lam
+            for j in range(nu):
+                grad[k * nu + j] = g_u[j]
+                q[k * width + j] = 2.0 * Rdu[j] * scale[k * nu + j]
+            if k > 0:
+                lam = 2.0 * We + A[k].T @ lam
+        else:
+            lam = 2.0 * We
+        if k > 0:
+            for i in range(nx):
+                q[(k - 1) * width + nu + i] = 2.0 * We[i]
+    pos = 0
+    for k in range(N):
+        for i in range(nx):
+            values[pos] = 1.0
+            pos += 1
+        for i in range(nx):
+            for j in range(nu):
+                values[pos] = -B[k, i, j] * scale[k * nu + j]
+                pos += 1
+        if k > 0:
+            for i in range(nx):
+                for j in range(nx):
+                    values[pos] = -A[k, i, j]
+                    pos += 1
+    for i in range(N * nu):
+        values[pos] = 1.0
+        pos += 1
+    return J, grad, q, values
+
+
+class SparseStructure:
+    """Fixed sparsity of the multiple-shooting QP for one (N, nx, nu, n_general)."""
+
+    def __init__(self, N: int, nx: int, nu: int, n_general: int, W: np.ndarray,
+                 R: np.ndarray, scale: np.ndarray) -> None:
+        self.N, self.nx, self.nu, self.m = N, nx, nu, n_general
+        width = nu + nx
+        self.n = N * width
+        self.n_rows = N * nx + N * nu + n_general
+        #: column of each scaled input in z, stage-major
+        self.input_columns = (np.arange(N)[:, None] * width + np.arange(nu)).ravel()
+        rows, cols = self.entries()
+        coo = sp.coo_matrix((np.arange(1, rows.size + 1, dtype=np.float64), (rows, cols)),
+                            shape=(self.n_rows, self.n))
+        pattern = coo.tocsc()
+        self.A_pattern = pattern
+        self.to_csc = pattern.data.astype(np.int64) - 1  #: CSC slot -> entry of entries()
+        blocks = []
+        for k in range(N):
+            S = np.diag(scale[k * nu:(k + 1) * nu])
+            blocks += [2.0 * S @ R @ S, 2.0 * W[k + 1]]
+        self.P = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
+
+    def entries(self) -> tuple[np.ndarray, np.ndarray]:
+        """Row and column of every constraint entry, in :func:`sparse_terms` order then G."""
+        N, nx, nu, m = self.N, self.nx, self.nu, self.m
+        width = nu + nx
+        rows, cols = [], []
+        ii, jj = np.meshgrid(np.arange(nx), np.arange(nu), indexing="ij")
+        ai, aj = np.meshgrid(np.arange(nx), np.arange(nx), indexing="ij")
+        for k in range(N):
+            r0 = k * nx
+            rows.append(r0 + np.arange(nx))
+            cols.append(k * width + nu + np.arange(nx))  # dx_{k+1}
+            rows.append((r0 + ii).ravel())
+            cols.append((k * width + jj).ravel())  # du_k
+            if k > 0:
+                rows.append((r0 + ai).ravel())
+                cols.append(((k - 1) * width + nu + aj).ravel())  # dx_k
+        rows.append(N * nx + np.arange(N * nu))
+        cols.append(self.input_columns)
+        if m:
+            gi, gj = np.meshgrid(np.arange(m), np.arange(N * nu), indexing="ij")
+            rows.append((N * nx + N * nu + gi).ravel())
+            cols.append(self.input_columns[gj.ravel()])
+        return np.concatenate(rows), np.concatenate(cols)
+
+
+class SparseOSQP:
+    """Native OSQP on the multiple-shooting QP: P set once, A's values updated each QP."""
+
+    name = "osqp-sparse"
+
+    def __init__(self, structure: SparseStructure, settings: OSQPSettings | None = None) -> None:
+        import osqp
+
+        self.structure = structure
+        self.settings = settings or OSQPSettings()
+        self.eps = self.settings.eps_abs
+        self._osqp = osqp
+        self._solver = None
+        self._y: np.ndarray | None = None
+        self.setups = 0
+
+    def reset_duals(self) -> None:
+        """Forget the dual warm start."""
+        self._y = None
+
+    def solve(self, q, values, lbs, ubs, Gs, h) -> QPSolution:
+        """One QP; ``x`` of the result holds the N nu scaled input steps and ``y`` the duals
+        of the input bounds and general rows, as the condensed QP returns them."""
+        st = self.structure
+        n_dyn = st.N * st.nx
+        data = values if Gs is None else np.concatenate([values, Gs.ravel()])
+        Ax = data[st.to_csc]
+        zeros = np.zeros(n_dyn)
+        if st.m:
+            lower = np.concatenate([zeros, lbs, np.full(st.m, -np.inf)])
+            upper = np.concatenate([zeros, ubs, h])
+        else:
+            lower, upper = np.concatenate([zeros, lbs]), np.concatenate([zeros, ubs])
+        inf = 1e30
+        lower, upper = np.maximum(lower, -inf), np.minimum(upper, inf)
+        try:
+            if self._solver is None:
+                A = st.A_pattern.copy()
+                A.data = Ax
+                solver = self._osqp.OSQP()
+                solver.setup(P=st.P, q=q, A=A, l=lower, u=upper, verbose=False,
+                             warm_starting=True, **asdict(self.settings))
+                if not hasattr(solver, "_solver"):
+                    raise BackendError("the sparse formulation needs osqp 1.x (its compiled "
+                                       "solver object); install osqp>=1,<2")
+                self._wrapper = solver  # keeps the compiled solver alive
+                self._solver = solver._solver
+                self.setups += 1
+            else:
+                self._solver.update_data_vec(q=q, l=lower, u=upper)
+                self._solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+            y0 = self._y if self._y is not None else np.zeros(st.n_rows)
+            self._solver.warm_start(np.zeros(st.n), y0)
+            self._solver.solve()
+        except (ValueError, RuntimeError) as exc:
+            raise BackendError(f"OSQP (sparse) failed: {exc}") from exc
+        info = self._solver.info
+        status = _STATUS.get(info.status, QPStatus.FAILED)
+        z = self._solver.solution.x
+        if status.usable and not np.all(np.isfinite(z)):
+            status = QPStatus.FAILED
+        if not status.usable:
+            self._y = None
+            return QPSolution(None, None, status, int(info.iter), info.status)
+        y = self._solver.solution.y.copy()
+        self._y = y
+        return QPSolution(x=z[st.input_columns].copy(), y=y[n_dyn:], status=status,
+                          iterations=int(info.iter), message=info.status)
