@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from models.falcon import B_PINV, FALCON, B, FalconReference, FalconVehicle, step
+from models.falcon import B_PINV, FALCON, B, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
-from sqpmpc.controllers import NMPC
+from sqpmpc.controllers import MDMPC, NMPC
 from sqpmpc.controllers.base import shift
 from sqpmpc.qp import available_backends
 from sqpmpc.results import atomic_write
@@ -176,20 +176,30 @@ def peers(steps: int, horizons=(5,)) -> dict:
                 row["casadi sqpmethod+osqp"] = _closed_loop(casadi_step(N, "sqpmethod"),
                                                             trajectory, steps, N)
                 ipopt = row["casadi ipopt"]["solve_ms"]["median"]
-                row["median ratio engine/ipopt"] = row["engine (native OSQP)"]["solve_ms"]["median"] / ipopt
+                engine = row["engine (native OSQP)"]
+                row["median ratio engine/ipopt"] = engine["solve_ms"]["median"] / ipopt
+                row["max |u0 - u0_ipopt| (N)"] = float(np.max(np.abs(
+                    engine["first_inputs"] - row["casadi ipopt"]["first_inputs"])))
             out[f"{trajectory} N={N}"] = row
     return out
 
 
+#: Item 2's series: (label, controller, QP formulation).
+SCALING_SERIES = (("nmpc condensed", "nmpc", "condensed"), ("nmpc sparse", "nmpc", "sparse"),
+                  ("mdmpc", "mdmpc", "auto"))
+
+
 def horizon_scaling(steps: int, horizons) -> dict:
-    """Item 2: per-step time, QP size, iterations and flops against N; fitted exponent."""
+    """Item 2: per-step time, QP size, iterations and flops against N; fitted exponent;
+    the horizon from which the sparse QP beats condensing."""
     out = {}
-    for c in ("nmpc", "mdmpc"):
+    for label, c, formulation in SCALING_SERIES:
         rows = []
         for N in horizons:
-            r = run(RunConfig(controller=c, trajectory="sine", horizon=N, steps=steps))
+            r = run(RunConfig(controller=c, trajectory="sine", horizon=N, steps=steps,
+                              formulation=formulation))
             s = r.summary()
-            n_dec = 4 * N if c == "nmpc" else N
+            n_dec = (4 if c == "nmpc" else 1) * N + (6 * N if formulation == "sparse" else 0)
             rows.append({"N": N, "decision_variables_per_qp": n_dec,
                          "median_ms": s["solve_ms"]["median"], "mean_ms": s["solve_ms"]["mean"],
                          "sqp_iter_per_step": s["sqp_iter_total"] / s["steps"],
@@ -200,7 +210,35 @@ def horizon_scaling(steps: int, horizons) -> dict:
         n = np.array([r["N"] for r in rows], float)
         t = np.array([r["median_ms"] for r in rows])
         slope = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if len(rows) > 1 else float("nan")
-        out[c] = {"rows": rows, "time_exponent": slope}
+        out[label] = {"rows": rows, "time_exponent": slope}
+    faster = [a["N"] for a, b in zip(out["nmpc sparse"]["rows"], out["nmpc condensed"]["rows"],
+                                     strict=True) if a["median_ms"] < b["median_ms"]]
+    out["sparse_faster_from_N"] = min(faster) if faster else None
+    return out
+
+
+def distributed(steps: int, horizons) -> dict:
+    """Item 4 (Fig. 5): per-update time of DMPC (subproblems in turn, and concurrent on a
+    thread pool), mDMPC and rDMPC against NMPC, wall clock and the flops model (10)."""
+    series = (("nmpc", "nmpc", False), ("dmpc", "dmpc", False),
+              ("dmpc concurrent", "dmpc", True), ("mdmpc", "mdmpc", False),
+              ("rdmpc", "rdmpc", False))
+    out = {}
+    for label, c, concurrent in series:
+        rows = []
+        for N in horizons:
+            r = run(RunConfig(controller=c, trajectory="sine", horizon=N, steps=steps,
+                              parallel=concurrent))
+            s = r.summary()
+            ms = r.solve_ms[1:]  # the first update also solves the centralized (7)
+            parallel = [st.extra.get("parallel_ms", np.nan) for st in r.stats[1:]]
+            rows.append({"N": N, "median_ms": float(np.median(ms)),
+                         "ideal_parallel_median_ms": float(np.nanmedian(parallel))
+                         if c == "dmpc" else None,
+                         "flops_a_priori": s["flops_a_priori_mean"],
+                         "flops_measured": s["flops_measured_mean"],
+                         "position_rmse": s["position_rmse"]})
+        out[label] = rows
     return out
 
 
@@ -215,34 +253,52 @@ def backends(steps: int) -> dict:
             for name, r in runs.items()}
 
 
-def profile(steps: int) -> dict:
-    """Item 5: where the time of an NMPC step goes, by phase, and the mean mDMPC step."""
-    reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    nmpc = NMPC(FalconVehicle(), reference, 5)
-    x = X0.copy()
-    acc = {"linearize": 0.0, "qp": 0.0, "line_search": 0.0, "total": 0.0}
-    step_total = 0.0
-    U = None
-    for k in range(steps):
-        start = time.perf_counter()
-        res = nmpc.plan(k * 0.1, x, None if U is None else shift(U))
-        U = res.U
-        step_total += time.perf_counter() - start
-        for key in acc:
-            acc[key] += res.timings[key]
-        x = step(x, B @ res.U[0])
+def _phases(acc: dict, step_total: float, steps: int) -> dict:
+    """ms per step by phase from summed SQP timings (s) and the summed step time (s)."""
     sqp_other = acc["total"] - acc["linearize"] - acc["qp"] - acc["line_search"]
-    mdmpc = run(RunConfig(controller="mdmpc", trajectory="sine", steps=steps))
-    return {
-        "nmpc": {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": {
-            "linearize+condense (numba)": acc["linearize"] / steps * 1e3,
-            "qp (OSQP update+solve)": acc["qp"] / steps * 1e3,
-            "line_search (rollout+cost)": acc["line_search"] / steps * 1e3,
-            "sqp loop overhead (Python)": sqp_other / steps * 1e3,
-            "controller overhead (reference, warm start)": (step_total - acc["total"]) / steps * 1e3,
-        }},
-        "mdmpc": {"mean_step_ms": float(np.mean(mdmpc.solve_ms))},
-    }
+    return {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": {
+        "linearize+condense (numba)": acc["linearize"] / steps * 1e3,
+        "qp (OSQP update+solve)": acc["qp"] / steps * 1e3,
+        "line_search (rollout+cost)": acc["line_search"] / steps * 1e3,
+        "sqp loop overhead (Python)": sqp_other / steps * 1e3,
+        "controller overhead (reference, warm start, assumed trajectories, contraction)":
+            (step_total - acc["total"]) / steps * 1e3,
+    }}
+
+
+def _timed(solver, acc: dict):
+    """Wrap ``solver.solve`` so that every result's timings add into ``acc``."""
+    solve = solver.solve
+
+    def timed(*args, **kwargs):
+        result = solve(*args, **kwargs)
+        for key in acc:
+            acc[key] += result.timings[key]
+        return result
+    solver.solve = timed
+
+
+def profile(steps: int) -> dict:
+    """Item 5: where the time of one NMPC and one mDMPC step goes (N = 5, Case I)."""
+    reference = FalconReference(trajectory_by_name("sine"), FALCON, steps * 0.1 + 2)
+    law = Backstepping(reference)
+    out = {}
+    for name in ("nmpc", "mdmpc"):
+        ctrl = (NMPC(FalconVehicle(), reference, 5, safe_law=law) if name == "nmpc"
+                else MDMPC(FalconVehicle(), reference, law, 5))
+        ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
+        acc = dict.fromkeys(("linearize", "qp", "line_search", "total"), 0.0)
+        solvers = [ctrl.solver] if name == "nmpc" else [p.solver for p in ctrl.problems(5)]
+        for solver in solvers:
+            _timed(solver, acc)
+        x, step_total = step(X0, ctrl.command(0.0, X0).tau), 0.0
+        for k in range(1, steps + 1):
+            start = time.perf_counter()
+            cmd = ctrl.command(k * 0.1, x)
+            step_total += time.perf_counter() - start
+            x = step(x, cmd.tau)
+        out[name] = _phases(acc, step_total, steps)
+    return out
 
 
 def run_benchmarks(out: Path, quick: bool = False) -> dict:
@@ -254,6 +310,9 @@ def run_benchmarks(out: Path, quick: bool = False) -> dict:
     report["peers"] = _without_inputs(peers(steps))
     print("horizon scaling ...", flush=True)
     report["horizon_scaling"] = horizon_scaling(steps if quick else 150, horizons)
+    print("distributed against centralized ...", flush=True)
+    report["distributed"] = distributed(steps if quick else 150, horizons[:3] if quick
+                                        else (5, 10, 20, 40))
     print("backends ...", flush=True)
     report["backends"] = backends(steps if quick else 100)
     print("profile ...", flush=True)
@@ -291,15 +350,31 @@ def _markdown(r: dict) -> str:
                          f"{s['max']:.3f} | {v['position_rmse']:.6f} | {v['failures']} | {v['max_abs_thrust']:.1f} |")
         if "median ratio engine/ipopt" in row:
             lines.append(f"| {case} | **median ratio engine / IPOPT** | | {row['median ratio engine/ipopt']:.3f} | | | | | |")
+            lines.append(f"| {case} | max first-thrust distance engine - IPOPT (N) | | "
+                         f"{row['max |u0 - u0_ipopt| (N)']:.3g} | | | | | |")
     lines += ["", "## Horizon scaling (Case I)", "",
               "| controller | N | vars/QP | median ms | SQP it/step | QP it/step | flops measured | flops a priori |",
               "|---|---|---|---|---|---|---|---|"]
-    for c, v in r["horizon_scaling"].items():
+    scaling = {k: v for k, v in r["horizon_scaling"].items() if isinstance(v, dict)}
+    for c, v in scaling.items():
         for row in v["rows"]:
             lines.append(f"| {c} | {row['N']} | {row['decision_variables_per_qp']} | {row['median_ms']:.3f} | "
                          f"{row['sqp_iter_per_step']:.2f} | {row['qp_iter_per_step']:.1f} | "
                          f"{row['flops_measured']:.3g} | {row['flops_a_priori']:.3g} |")
         lines.append(f"| {c} | fitted exponent of time in N | | {v['time_exponent']:.2f} | | | | |")
+    lines += ["", f"The sparse QP beats condensing from N = "
+              f"{r['horizon_scaling']['sparse_faster_from_N']} on (first N measured where it is "
+              "faster); `formulation='auto'` switches at N = 12.", "",
+              "## Distributed against centralized (Fig. 5; Case I, per update after the first)", "",
+              "| controller | N | median ms | ideal parallel ms | flops a priori (10) | "
+              "flops measured | RMSE (m) |", "|---|---|---|---|---|---|---|"]
+    for c, rows in r["distributed"].items():
+        for row in rows:
+            ideal = row["ideal_parallel_median_ms"]
+            lines.append(f"| {c} | {row['N']} | {row['median_ms']:.3f} | "
+                         f"{'' if ideal is None else f'{ideal:.3f}'} | "
+                         f"{row['flops_a_priori']:.3g} | {row['flops_measured']:.3g} | "
+                         f"{row['position_rmse']:.4f} |")
     lines += ["", "## QP backends (centralized NMPC, N = 5, Case I)", "",
               "| backend | success | median ms | p95 ms | QP it/step | max distance from native OSQP (N) |",
               "|---|---|---|---|---|---|"]
@@ -307,10 +382,11 @@ def _markdown(r: dict) -> str:
         lines.append(f"| {name} | {v['success_rate']:.2f} | {v['solve_ms']['median']:.3f} | "
                      f"{v['solve_ms']['p95']:.3f} | {v['qp_iter_per_step']:.1f} | "
                      f"{v['max_distance_from_native_osqp_N']:.2e} |")
-    lines += ["", "## Where the time of an NMPC step goes (N = 5, ms per step)", ""]
-    for k, v in r["profile"]["nmpc"]["phases_ms_per_step"].items():
-        lines.append(f"- {k}: {v:.4f}")
-    lines.append(f"- mDMPC mean step: {r['profile']['mdmpc']['mean_step_ms']:.3f} ms")
+    for name, prof in r["profile"].items():
+        lines += ["", f"## Where the time of a {name} step goes (N = 5, Case I, ms per step; "
+                  f"mean step {prof['mean_step_ms']:.4f} ms)", ""]
+        for k, v in prof["phases_ms_per_step"].items():
+            lines.append(f"- {k}: {v:.4f}")
     return "\n".join(lines) + "\n"
 
 
@@ -319,9 +395,13 @@ def _plot(r: dict, out: Path) -> None:
 
     from sqpmpc.plotting import COLOURS, save_figure
     fig, ax = plt.subplots(figsize=(6, 4))
+    styles = {"nmpc condensed": "o-", "nmpc sparse": "s--", "mdmpc": "o-"}
     for c, v in r["horizon_scaling"].items():
-        ax.loglog([row["N"] for row in v["rows"]], [row["median_ms"] for row in v["rows"]], "o-",
-                  color=COLOURS[c], label=f"{c} (exponent {v['time_exponent']:.2f})")
+        if not isinstance(v, dict):
+            continue
+        ax.loglog([row["N"] for row in v["rows"]], [row["median_ms"] for row in v["rows"]],
+                  styles.get(c, "o-"), color=COLOURS.get(c.split()[0]),
+                  label=f"{c} (exponent {v['time_exponent']:.2f})")
     ax.set_xlabel("horizon N")
     ax.set_ylabel("median time per step (ms)")
     ax.legend()
@@ -333,3 +413,18 @@ def _plot(r: dict, out: Path) -> None:
     ax.set_ylabel("median time per step (ms)")
     ax.tick_params(axis="x", rotation=30)
     save_figure(fig, out / "backends", ("png",))
+    fig, (wall, model) = plt.subplots(1, 2, figsize=(10, 4))
+    for c, rows in r["distributed"].items():
+        N = [row["N"] for row in rows]
+        style = "s--" if "concurrent" in c else "o-"
+        wall.loglog(N, [row["median_ms"] for row in rows], style,
+                    color=COLOURS.get(c.split()[0]), label=c)
+        if "concurrent" not in c:
+            model.loglog(N, [row["flops_a_priori"] for row in rows], style,
+                         color=COLOURS.get(c.split()[0]), label=c)
+    wall.set_ylabel("median time per update (ms)")
+    model.set_ylabel("flops per update, model (10)")
+    for ax in (wall, model):
+        ax.set_xlabel("horizon N")
+        ax.legend(fontsize=8)
+    save_figure(fig, out / "distributed", ("png",))

@@ -34,6 +34,7 @@ class RunConfig:
     initial_state: tuple[float, ...] = PAPER_INITIAL_STATE  #: x(0) = [x, y, psi, u, v, r]
     backend: str = "osqp"  #: QP backend
     delayed_neighbours: bool = False  #: DMPC with mismatched assumed trajectories (Figs 11-12)
+    parallel: bool = False  #: DMPC solves its three subproblems concurrently (thread pool)
     time_budget: float = 0.1  #: rDMPC t_max (s)
     adapt_horizon: bool = False  #: rDMPC also adapts N
     dt: float = 0.1  #: sampling period (s)
@@ -69,7 +70,7 @@ def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: Falco
         return NMPC(vehicle, reference, N, backend, safe_law=law, formulation=form)
     if config.controller == "dmpc":
         return DMPC(vehicle, reference, N, backend, delayed_neighbours=config.delayed_neighbours,
-                    safe_law=law, formulation=form)
+                    parallel=config.parallel, safe_law=law, formulation=form)
     if config.controller == "mdmpc":
         return MDMPC(vehicle, reference, law, N, backend, formulation=form)
     return RDMPC(vehicle, reference, law, N, backend, t_max=config.time_budget,
@@ -101,6 +102,7 @@ def run(config: RunConfig, progress=None) -> SimulationResult:
         "initial_state": list(map(float, config.initial_state)),
         "backend": None if config.controller == "bsc" else config.backend,
         "delayed_neighbours": config.delayed_neighbours,
+        "parallel": config.parallel if config.controller == "dmpc" else None,
         "time_budget": config.time_budget if config.controller == "rdmpc" else None,
         "method": config.method,
         "formulation": None if config.controller == "bsc" else config.formulation,

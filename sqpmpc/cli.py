@@ -72,6 +72,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-budget", type=float, default=d.time_budget,
                    help="rDMPC t_max in seconds (default: 0.1)")
     p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
+    p.add_argument("--parallel", action="store_true",
+                   help="DMPC solves its subproblems concurrently on a thread pool")
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
     p.add_argument("--dt", type=float, default=d.dt, help="sampling period delta (s, default: 0.1)")
     p.add_argument("--formulation", default=d.formulation, choices=("condensed", "sparse", "auto"),

@@ -1,0 +1,62 @@
+"""The quick benchmark runs every item and reports what the issue asks (issue 6).
+
+Times are reported by the benchmark, never asserted; these tests check its contract.
+"""
+
+import json
+import sys
+
+import pytest
+
+from experiments.bench import run_benchmarks
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    saved = sys.modules.get("casadi")
+    sys.modules["casadi"] = None  # as on a machine without the bench extra: engine only
+    try:
+        run_benchmarks(out, quick=True)
+    finally:
+        if saved is None:
+            del sys.modules["casadi"]
+        else:
+            sys.modules["casadi"] = saved
+    return out, json.loads((out / "bench.json").read_text())
+
+
+def test_every_item_is_written_with_the_machine_header(report):
+    out, r = report
+    assert {"peers", "horizon_scaling", "distributed", "backends", "profile"} <= set(r)
+    assert r["machine"]["cores"] >= 1 and r["machine"]["osqp"]
+    for name in ("bench.md", "horizon_scaling.png", "backends.png", "distributed.png"):
+        assert (out / name).exists()
+    assert "# sqpmpc benchmarks" in (out / "bench.md").read_text()
+
+
+def test_sparse_and_condensed_track_alike_and_crossover_is_reported(report):
+    scaling = report[1]["horizon_scaling"]
+    for dense, banded in zip(scaling["nmpc condensed"]["rows"], scaling["nmpc sparse"]["rows"],
+                             strict=True):
+        assert banded["N"] == dense["N"]
+        assert banded["position_rmse"] == pytest.approx(dense["position_rmse"], abs=1e-4)
+        assert banded["decision_variables_per_qp"] == 10 * dense["N"]
+    assert "sparse_faster_from_N" in scaling
+
+
+def test_distributed_item_has_concurrent_dmpc_and_the_flops_model(report):
+    d = report[1]["distributed"]
+    assert {"nmpc", "dmpc", "dmpc concurrent", "mdmpc", "rdmpc"} <= set(d)
+    for dmpc, concurrent in zip(d["dmpc"], d["dmpc concurrent"], strict=True):
+        # Concurrency changes the time, not the solution.
+        assert concurrent["position_rmse"] == pytest.approx(dmpc["position_rmse"], rel=1e-9)
+        assert concurrent["flops_a_priori"] == pytest.approx(dmpc["flops_a_priori"])
+    for nmpc, dmpc in zip(d["nmpc"], d["dmpc"], strict=True):
+        assert dmpc["flops_a_priori"] < nmpc["flops_a_priori"]  # the model's claim (10)
+
+
+def test_profile_phases_add_up_to_the_step(report):
+    for name in ("nmpc", "mdmpc"):
+        prof = report[1]["profile"][name]
+        assert sum(prof["phases_ms_per_step"].values()) == pytest.approx(prof["mean_step_ms"])
