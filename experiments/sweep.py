@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from sqpmpc.controllers import CONTROLLERS
-from sqpmpc.errors import InvalidParameterError, unknown_name
+from sqpmpc.errors import BackendError, InvalidParameterError, unknown_name
 from sqpmpc.results import atomic_write
 from sqpmpc.validation import positive_float, positive_int
 
@@ -37,6 +37,7 @@ from .runs import RunConfig, run
 #: Columns that measure the machine, not the closed loop: they differ between reruns.
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p95", "solve_ms_max", "wall_s")
 ROWS_FILE = "rows.jsonl"
+CONNECT_TIMEOUT = "10s"  #: to an existing dask scheduler
 #: Convergence is judged over the last third of a run, at most the last 10 s.
 CONVERGED_TOL = 0.05  # m, as in sqpmpc.simulation
 FINAL_WINDOW_MAX = 10.0  # s
@@ -281,7 +282,13 @@ def _dask(
         )
         client = Client(cluster)
     else:
-        client = Client(address)
+        try:
+            client = Client(address, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise BackendError(
+                f"cannot reach a dask scheduler at {address!r} ({exc}); start one with "
+                "`dask scheduler`, or pass --dask local"
+            ) from exc
     try:
         futures = client.map(execute, specs, trajectory_dir=trajectory_dir, pure=False)
         for future in dask_completed(futures):

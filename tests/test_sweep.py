@@ -37,7 +37,10 @@ def test_process_pool_and_local_dask_cluster_give_identical_rows(tmp_path):
 
 
 def test_rows_carry_inputs_and_metrics_and_seeds_share_offsets(tmp_path):
-    rows = sweep(SMALL, tmp_path, workers=1, plots=False)
+    rows = sweep(SMALL, tmp_path, workers=1, plots=False, save_trajectories=True)
+    for r in rows:  # per-run trajectories on request
+        lines = (tmp_path / "runs" / r["run_id"] / "trajectory.csv").read_text().splitlines()
+        assert len(lines) == SMALL.steps + 2  # header, then t_0 .. t_K
     by_seed = {}
     for r in rows:
         offset = tuple(r[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r"))
@@ -108,6 +111,16 @@ def test_cli_example_gives_one_row_per_run(tmp_path, capsys):
     rows = read_table(out)
     assert len(rows) == 12
     assert json.loads((out / "design.json").read_text())["seeds"] == 3
+
+
+def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr("experiments.sweep.CONNECT_TIMEOUT", "1s")
+    argv = ["sweep", "--controllers", "bsc", "--steps", "5", "--dask", "tcp://127.0.0.1:9",
+            "--out", str(tmp_path), "--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot reach a dask scheduler" in err and "\n" not in err
 
 
 @pytest.mark.parametrize(
