@@ -1,0 +1,1 @@
+"""Studies composed from the engine and the Falcon model: runs, paper, bench, sweeps."""

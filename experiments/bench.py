@@ -1,5 +1,7 @@
-"""``sqpmpc bench``: measurements, not tests. Peers on the identical OCP, horizon scaling,
-QP backends, distributed against centralized, and where the time goes.
+"""``sqpmpc bench``: measurements, not tests.
+
+Peers on the identical OCP, horizon scaling, QP backends, distributed against
+centralized, and where the time goes.
 
 Writes ``DIR/bench.json``, ``DIR/bench.md`` and plots. CasADi comes from the ``bench`` extra.
 """
@@ -87,7 +89,7 @@ def _closed_loop(make_step, trajectory: str, steps: int, horizon: int) -> dict:
 
 
 def engine_step(horizon: int, backend: str = "osqp"):
-    """This engine's NMPC as a ``make_step``."""
+    """The engine's NMPC as a ``make_step``."""
     def make_step(reference):
         nmpc = NMPC(FalconVehicle(), reference, horizon, backend)
         # Untimed: loading the cached compiled kernels and the first OSQP setup, as the
@@ -190,8 +192,10 @@ SCALING_SERIES = (("nmpc condensed", "nmpc", "condensed"), ("nmpc sparse", "nmpc
 
 
 def horizon_scaling(steps: int, horizons) -> dict:
-    """Item 2: per-step time, QP size, iterations and flops against N; fitted exponent;
-    the horizon from which the sparse QP beats condensing."""
+    """Item 2: per-step time, QP size, iterations and flops against N.
+
+    Also the fitted exponent and the horizon from which the sparse QP beats condensing.
+    """
     out = {}
     for label, c, formulation in SCALING_SERIES:
         rows = []
@@ -218,8 +222,11 @@ def horizon_scaling(steps: int, horizons) -> dict:
 
 
 def distributed(steps: int, horizons) -> dict:
-    """Item 4 (Fig. 5): per-update time of DMPC (subproblems in turn, and concurrent on a
-    thread pool), mDMPC and rDMPC against NMPC, wall clock and the flops model (10)."""
+    """Item 4 (Fig. 5): per-update time of the distributed controllers against NMPC.
+
+    DMPC runs its subproblems in turn and concurrently on a thread pool; wall clock and
+    the flops model (10).
+    """
     series = (("nmpc", "nmpc", False), ("dmpc", "dmpc", False),
               ("dmpc concurrent", "dmpc", True), ("mdmpc", "mdmpc", False),
               ("rdmpc", "rdmpc", False))
@@ -254,7 +261,7 @@ def backends(steps: int) -> dict:
 
 
 def _phases(acc: dict, step_total: float, steps: int) -> dict:
-    """ms per step by phase from summed SQP timings (s) and the summed step time (s)."""
+    """Ms per step by phase from summed SQP timings (s) and the summed step time (s)."""
     sqp_other = acc["total"] - acc["linearize"] - acc["qp"] - acc["line_search"]
     return {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": {
         "linearize+condense (numba)": acc["linearize"] / steps * 1e3,

@@ -51,6 +51,7 @@ class Study:
         self.runs: dict[tuple, SimulationResult] = {}
 
     def run(self, figure: str, case: str, config: RunConfig, label: str | None = None):
+        """Run one configuration and write its result files under figure/case/label."""
         label = label or config.controller
         self.bar.set_description(f"{figure} {case} {label}")
         result = run(config)
@@ -222,7 +223,7 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
 
 
 def _budget_runs(R, case: str, budgets: dict) -> list[tuple[str, float, SimulationResult]]:
-    """rDMPC under the paper's t_max = 0.1 s and under the budget that binds here."""
+    """RDMPC under the paper's t_max = 0.1 s and under the budget that binds here."""
     return [("rdmpc", 0.1, R[("fig01-02_tracking", case, "rdmpc")]),
             ("rdmpc_binding", budgets[case], R[("fig06_rdmpc_time", case, "rdmpc_binding")])]
 

@@ -1,5 +1,7 @@
-"""Summary plots of a sweep: success against plant error, the empirical region of
-attraction in the initial-offset plane, and Theorem 3's sufficient condition (26).
+"""Summary plots of a sweep: success, region of attraction, Theorem 3's condition (26).
+
+Success is drawn against plant error, the empirical region of attraction in the
+initial-offset plane, and (26) against both.
 """
 
 from __future__ import annotations

@@ -48,6 +48,7 @@ class Sinusoid(PlanarTrajectory):
     name = "sine"
 
     def derivatives(self, t):
+        """Position (m) and its first three time derivatives at ``t`` (s), (4, len, 2)."""
         t = np.asarray(t, dtype=np.float64)
         a, b, w = self.speed, self.amplitude, self.frequency
         D = np.zeros((4, t.size, 2))
@@ -72,6 +73,7 @@ class Lissajous(PlanarTrajectory):
     name = "eight"
 
     def derivatives(self, t):
+        """Position (m) and its first three time derivatives at ``t`` (s), (4, len, 2)."""
         t = np.asarray(t, dtype=np.float64)
         D = np.zeros((4, t.size, 2))
         for col, (a, w) in enumerate(((self.amplitude_x, self.frequency_x),
@@ -98,6 +100,7 @@ class Circle(PlanarTrajectory):
             raise InvalidParameterError(f"circle radius must be positive (m), got {self.radius!r}")
 
     def derivatives(self, t):
+        """Position (m) and its first three time derivatives at ``t`` (s), (4, len, 2)."""
         t = np.asarray(t, dtype=np.float64)
         R, w = self.radius, self.rate
         c, s = np.cos(w * t), np.sin(w * t)
@@ -137,6 +140,7 @@ class ClosedSpline(PlanarTrajectory):
         self._spline = make_interp_spline(knots, closed, k=5, bc_type="periodic")
 
     def derivatives(self, t):
+        """Position (m) and its first three time derivatives at ``t`` (s), (4, len, 2)."""
         t = np.mod(np.asarray(t, dtype=np.float64), self.period)
         return np.stack([self._spline(t, nu=j) for j in range(4)])
 

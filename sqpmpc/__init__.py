@@ -1,7 +1,14 @@
 """sqpmpc: nonlinear and distributed MPC on a hand-written SQP engine."""
 
-from .errors import (BackendError, DimensionError, InvalidParameterError, NonFiniteError,
-                     SQPMPCError, TrajectoryError, UnknownNameError)
+from .errors import (
+                     BackendError,
+                     DimensionError,
+                     InvalidParameterError,
+                     NonFiniteError,
+                     SQPMPCError,
+                     TrajectoryError,
+                     UnknownNameError,
+)
 from .ocp import OCP
 from .sqp import SQPConvergenceWarning, SQPResult, SQPSettings, SQPSolver, SQPStatus, solve
 

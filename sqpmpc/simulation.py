@@ -1,5 +1,7 @@
-"""Closed loop: a plant (which may differ from the controller's model), an additive
-disturbance on the thrust, a controller and a recorder."""
+"""Closed loop: a plant, a disturbance, a controller and a recorder.
+
+The plant may differ from the controller's model; the disturbance adds to the thrust.
+"""
 
 from __future__ import annotations
 
@@ -40,6 +42,7 @@ class CyclicDisturbance:
         self.frequencies = np.asarray(frequencies, dtype=np.float64)
 
     def __call__(self, t: float) -> np.ndarray:
+        """w(t) (N, N, N m)."""
         a, w = self.amplitudes, self.frequencies
         return np.array([a[0] * math.sin(w[0] * t), a[1] * math.cos(w[1] * t),
                          a[2] * math.sin(w[2] * t)])
@@ -54,6 +57,7 @@ class NoDisturbance:
         self._zero = np.zeros(n_force)
 
     def __call__(self, t: float) -> np.ndarray:
+        """Zero, at any t."""
         return self._zero
 
 

@@ -67,7 +67,7 @@ def sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale):
                 q[(k - 1) * width + nu + i] = 2.0 * We[i]
     pos = 0
     for k in range(N):
-        for i in range(nx):
+        for _ in range(nx):
             values[pos] = 1.0
             pos += 1
         for i in range(nx):
@@ -79,7 +79,7 @@ def sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale):
                 for j in range(nx):
                     values[pos] = -A[k, i, j]
                     pos += 1
-    for i in range(N * nu):
+    for _ in range(N * nu):
         values[pos] = 1.0
         pos += 1
     return J, grad, q, values
@@ -154,8 +154,11 @@ class SparseOSQP:
         self._y = None
 
     def solve(self, q, values, lbs, ubs, Gs, h) -> QPSolution:
-        """One QP; ``x`` of the result holds the N nu scaled input steps and ``y`` the duals
-        of the input bounds and general rows, as the condensed QP returns them."""
+        """Solve one QP, in the condensed QP's terms.
+
+        ``x`` of the result holds the N nu scaled input steps and ``y`` the duals of the
+        input bounds and general rows, as the condensed QP returns them.
+        """
         st = self.structure
         n_dyn = st.N * st.nx
         data = values if Gs is None else np.concatenate([values, Gs.ravel()])

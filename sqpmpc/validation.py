@@ -16,7 +16,7 @@ def as_array(value, name: str, shape: tuple[int | None, ...], *, finite: bool = 
     except (TypeError, ValueError) as exc:
         raise DimensionError(f"{name} must be numeric with shape {_fmt(shape)}, got {value!r}; "
                              "pass numbers, not strings or objects") from exc
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
         raise DimensionError(f"{name} must have shape {_fmt(shape)}, got {arr.shape}; "
                              f"pass an array of shape {_fmt(shape)}")
     if finite and not np.all(np.isfinite(arr)):
@@ -75,7 +75,8 @@ def weight_matrix(value, name: str, n: int, *, definite: bool = False) -> np.nda
 
 
 def _fmt(shape) -> str:
-    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+    inner = ", ".join("n" if s is None else str(s) for s in shape)
+    return f"({inner},)" if len(shape) == 1 else f"({inner})"
 
 
 def _short(arr: np.ndarray) -> str:

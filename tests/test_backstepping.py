@@ -50,7 +50,7 @@ def test_v_decreases_along_the_bsc_closed_loop(trajectory):
     result = run(RunConfig(controller="bsc", trajectory=trajectory, steps=300))
     law = Backstepping(FalconReference(
         Sinusoid() if trajectory == "sine" else Lissajous(), FALCON, duration=40.0))
-    V = np.array([law.value(t, x) for t, x in zip(result.t, result.x)])
+    V = np.array([law.value(t, x) for t, x in zip(result.t, result.x, strict=True)])
     # Theorem: Vdot < 0 in continuous time. Sampled with Euler at delta = 0.1 s, V falls
     # at every step until it reaches a floor of about 0.1-0.2 set by the discretization
     # (seen: the first rise at V = 0.085 on Case I, 0.17 on Case II), and stays there.

@@ -121,8 +121,10 @@ class Backstepping:
 
 @dataclass(frozen=True)
 class Theorem3Condition:
-    """Condition (26) of Theorem 3 at one initial state: ``lhs < tau_max`` guarantees
-    ``||h(x(t))||_inf <= tau_max`` along the closed loop, hence Algorithm 2's feasibility.
+    """Condition (26) of Theorem 3 at one initial state.
+
+    ``lhs < tau_max`` guarantees ``||h(x(t))||_inf <= tau_max`` along the closed loop,
+    hence the recursive feasibility of Algorithm 2.
     """
 
     chi_norm: float  #: ||chi(0)||_2, chi = [eta~, s]

@@ -200,7 +200,7 @@ class DMPC:
             outcomes = [self._solve(*job) for job in jobs]
         tau_star = np.empty_like(self.tau_hat)
         subs, failures = [], []
-        for job, (F, elapsed, result) in zip(jobs, outcomes):
+        for job, (F, elapsed, result) in zip(jobs, outcomes, strict=True):
             prob, tau_hat = job[0], job[3]
             subs.append(self._stats(prob, result, elapsed, False))
             if F is None:  # keep the subsystem's own assumed thrust, (16)
@@ -391,8 +391,11 @@ class RDMPC(MDMPC):
         return cmd
 
     def _on_time_command(self, t, x, on_time, stats: StepStats) -> Command:
-        """What was ready at t: the shifted previous solution if it still satisfies the
-        bounds and the contraction constraint (18d)-(20d), else the clipped auxiliary law."""
+        """The command that was ready at t.
+
+        The shifted previous solution if it still satisfies the bounds and the contraction
+        constraint (18d)-(20d), else the clipped auxiliary law.
+        """
         h, c = self.last_contraction_terms
         limit = self.vehicle.force_limit * (1 + 1e-9)
         usable = (on_time is not None and np.all(np.abs(on_time) <= limit)

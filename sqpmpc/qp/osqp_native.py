@@ -93,10 +93,10 @@ class OSQPBackend:
             a_rows[j * (m + 1) + 1:(j + 1) * (m + 1)] = n + np.arange(m)
         a_indptr = np.arange(0, n * (m + 1) + 1, m + 1)
         A = sp.csc_matrix((self._a_data(G, n, m), a_rows, a_indptr), shape=(n + m, n))
-        l, u = self._limits(lb, ub, h, m)
+        lower, upper = self._limits(lb, ub, h, m)
         opts = asdict(self.settings)
         self._solver = osqp.OSQP()
-        self._solver.setup(P=P, q=q, A=A, l=l, u=u, verbose=False, warm_starting=True, **opts)
+        self._solver.setup(P=P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True, **opts)
         ext = getattr(self._solver, "_solver", None)
         usable = all(hasattr(ext, name) for name in ("update_data_vec", "update_data_mat",
                                                        "warm_start", "solve", "info", "solution"))
@@ -130,8 +130,8 @@ class OSQPBackend:
             if self._shape != (n, m):
                 self._setup(H, q, lb, ub, G, h, n, m)
             else:
-                l, u = self._limits(lb, ub, h, m)
-                kwargs = {"Px": H[self._triu], "q": q, "l": l, "u": u}
+                lower, upper = self._limits(lb, ub, h, m)
+                kwargs = {"Px": H[self._triu], "q": q, "l": lower, "u": upper}
                 if m:
                     kwargs["Ax"] = self._a_data(G, n, m)
                 self._solver.update(**kwargs)
@@ -150,9 +150,9 @@ class OSQPBackend:
     def _solve_direct(self, H, q, lb, ub, G, h, x0, y0, m) -> QPSolution:
         """The same update, warm start and solve on the compiled solver object."""
         ext, inf = self._ext, self._infinity
-        l, u = self._limits(lb, ub, h, m)
+        lower, upper = self._limits(lb, ub, h, m)
         try:
-            ext.update_data_vec(q=q, l=np.maximum(l, -inf), u=np.minimum(u, inf))
+            ext.update_data_vec(q=q, l=np.maximum(lower, -inf), u=np.minimum(upper, inf))
             ext.update_data_mat(P_x=H[self._triu], P_i=None,
                                 A_x=self._a_data(G, q.size, m) if m else None, A_i=None)
             ext.warm_start(self._zeros[0] if x0 is None else x0,
