@@ -78,6 +78,11 @@ def _condition_map(trajectory: str, half: float, steps: int):
 
 
 def _region_of_attraction(rows, design, out: Path) -> None:
+    # One plant: the most nominal of the design (smallest error and disturbance), so that
+    # each marker is one run; the other plants are in success_vs_plant_error.
+    error = min(r["plant_error"] for r in rows)
+    scale = min(r["disturbance_scale"] for r in rows)
+    rows = [r for r in rows if r["plant_error"] == error and r["disturbance_scale"] == scale]
     trajs, ctrls = design.trajectories, design.controllers
     fig, axes = plt.subplots(
         len(trajs),
@@ -125,7 +130,8 @@ def _region_of_attraction(rows, design, out: Path) -> None:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="upper right")
             break
-    fig.suptitle("Empirical region of attraction and Theorem 3's condition (26) (grey)")
+    fig.suptitle(f"Empirical region of attraction (plant error {100 * error:.0f}%, disturbance "
+                 f"x{scale:g}) and Theorem 3's condition (26) (grey)")
     save_figure(fig, out / "region_of_attraction")
     plt.close(fig)
 
