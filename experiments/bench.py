@@ -12,7 +12,9 @@ import importlib.metadata as md
 import json
 import os
 import platform
+import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -162,6 +164,24 @@ def _casadi_solve(solver, reference, N, t, x0, U_warm):
     return np.array(sol["x"]).reshape(N, 4), ok, 0
 
 
+@contextmanager
+def _silenced():
+    """Send the process's stdout and stderr (C level included) to /dev/null."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        os.dup2(null.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+
+
 def peers(steps: int, horizons=(5,)) -> dict:
     """Item 1: this engine, CasADi + IPOPT and CasADi sqpmethod + OSQP on the same OCP."""
     out = {}
@@ -175,8 +195,9 @@ def peers(steps: int, horizons=(5,)) -> dict:
             row = {"engine (native OSQP)": _closed_loop(engine_step(N), trajectory, steps, N)}
             if have_casadi:
                 row["casadi ipopt"] = _closed_loop(casadi_step(N, "ipopt"), trajectory, steps, N)
-                row["casadi sqpmethod+osqp"] = _closed_loop(casadi_step(N, "sqpmethod"),
-                                                            trajectory, steps, N)
+                with _silenced():  # its OSQP prints every failed QP's matrices
+                    row["casadi sqpmethod+osqp"] = _closed_loop(casadi_step(N, "sqpmethod"),
+                                                                trajectory, steps, N)
                 ipopt = row["casadi ipopt"]["solve_ms"]["median"]
                 engine = row["engine (native OSQP)"]
                 row["median ratio engine/ipopt"] = engine["solve_ms"]["median"] / ipopt

@@ -89,7 +89,9 @@ class SQPResult:
     qp_iterations: list[int | None]  #: the backend's count for each SQP iteration
     kkt: float  #: stationarity residual ||grad + A^T y||_inf (scaled inputs)
     timings: dict[str, float]  #: seconds by phase: linearize, qp, line_search, total
-    flops: dict[str, float]  #: (10) with measured QP iterations, and a priori
+    #: (10) with the measured QP iterations, and a priori; always for the N nu inputs
+    #: as the paper models the QP, whichever formulation solved it
+    flops: dict[str, float]
     duals: np.ndarray | None = field(default=None, repr=False)
 
     @property
