@@ -282,15 +282,19 @@ def backends(steps: int) -> dict:
 
 
 def _phases(acc: dict, step_total: float, steps: int) -> dict:
-    """Ms per step by phase from summed SQP timings (s) and the summed step time (s)."""
-    sqp_other = acc["total"] - acc["linearize"] - acc["qp"] - acc["line_search"]
+    """ms per step by phase from summed SQP timings (s) and the summed step time (s)."""
+    per = {k: v / steps * 1e3 for k, v in acc.items()}
+    sqp_other = per["total"] - per["linearize"] - per["condense"] - per["qp"] - per["line_search"]
     return {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": {
-        "linearize+condense (numba)": acc["linearize"] / steps * 1e3,
-        "qp (OSQP update+solve)": acc["qp"] / steps * 1e3,
-        "line_search (rollout+cost)": acc["line_search"] / steps * 1e3,
-        "sqp loop overhead (Python)": sqp_other / steps * 1e3,
+        "linearization (numba)": per["linearize"],
+        "condensing (numba)": per["condense"],
+        "QP setup/update (OSQP)": per["qp_update"],
+        "QP solve (OSQP ADMM)": per["qp_solve"],
+        "QP call overhead (bounds, result)": per["qp"] - per["qp_update"] - per["qp_solve"],
+        "line search (rollout + cost)": per["line_search"],
+        "SQP loop overhead (Python)": sqp_other,
         "controller overhead (reference, warm start, assumed trajectories, contraction)":
-            (step_total - acc["total"]) / steps * 1e3,
+            step_total / steps * 1e3 - per["total"],
     }}
 
 
@@ -315,7 +319,8 @@ def profile(steps: int) -> dict:
         ctrl = (NMPC(FalconVehicle(), reference, 5, safe_law=law) if name == "nmpc"
                 else MDMPC(FalconVehicle(), reference, law, 5))
         ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
-        acc = dict.fromkeys(("linearize", "qp", "line_search", "total"), 0.0)
+        acc = dict.fromkeys(("linearize", "condense", "qp", "qp_update", "qp_solve",
+                             "line_search", "total"), 0.0)
         solvers = [ctrl.solver] if name == "nmpc" else [p.solver for p in ctrl.problems(5)]
         for solver in solvers:
             _timed(solver, acc)

@@ -16,6 +16,7 @@ cost of each QP differs. The inputs are scaled by their bound range, as in conde
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict
 
 import numpy as np
@@ -148,6 +149,7 @@ class SparseOSQP:
         self._solver = None
         self._y: np.ndarray | None = None
         self.setups = 0
+        self.phase_time = {"update": 0.0, "solve": 0.0}  #: cumulative seconds
 
     def reset_duals(self) -> None:
         """Forget the dual warm start."""
@@ -172,6 +174,7 @@ class SparseOSQP:
         inf = 1e30
         lower, upper = np.maximum(lower, -inf), np.minimum(upper, inf)
         try:
+            t0 = time.perf_counter()
             if self._solver is None:
                 A = st.A_pattern.copy()
                 A.data = Ax
@@ -189,7 +192,10 @@ class SparseOSQP:
                 self._solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
             y0 = self._y if self._y is not None else np.zeros(st.n_rows)
             self._solver.warm_start(np.zeros(st.n), y0)
+            t1 = time.perf_counter()
             self._solver.solve()
+            self.phase_time["update"] += t1 - t0
+            self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP (sparse) failed: {exc}") from exc
         info = self._solver.info

@@ -88,7 +88,10 @@ class SQPResult:
     sqp_iterations: int
     qp_iterations: list[int | None]  #: the backend's count for each SQP iteration
     kkt: float  #: stationarity residual ||grad + A^T y||_inf (scaled inputs)
-    timings: dict[str, float]  #: seconds by phase: linearize, qp, line_search, total
+    #: seconds by phase: linearize (model Jacobians), condense (condensing or the sparse
+    #: QP data), qp (the backend call), within it qp_update and qp_solve where the backend
+    #: splits them (native OSQP), line_search, total
+    timings: dict[str, float]
     #: (10) with the measured QP iterations, and a priori; always for the N nu inputs
     #: as the paper models the QP, whichever formulation solved it
     flops: dict[str, float]
@@ -194,18 +197,19 @@ class SQPSolver:
         scale = self.scale
         dyn, W, R = ocp.dynamics, self._W, self._R
         feasible = G is None or bool(np.all(G @ U.ravel() <= g + FEASIBILITY_TOL * (1 + np.abs(g))))
-        t_lin = t_qp = t_ls = 0.0
+        t_qp = t_ls = 0.0
+        self._phase = dict.fromkeys(("linearize", "condense"), 0.0)
+        qp_backend = self._sparse or self.backend
+        self._qp_phase0 = dict(getattr(qp_backend, "phase_time", {}))
         qp_iters: list[int | None] = []
         status, message, kkt = SQPStatus.MAX_ITERATIONS, "", np.inf
         y = self._duals if (self._duals is not None and
                             self._duals.size == N * nu + ocp.n_general) else None
 
-        t0 = time.perf_counter()
         X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
-        t_lin += time.perf_counter() - t0
         if not (np.isfinite(J) and np.all(np.isfinite(grad)) and _finite(model)):
             return self._result(SQPStatus.NUMERICAL_ERROR, "NaN or inf in the model at the "
-                                "initial guess", U, X, J, qp_iters, kkt, t_lin, t_qp, t_ls, t_start, y)
+                                "initial guess", U, X, J, qp_iters, kkt, t_qp, t_ls, t_start, y)
         Gs = None if G is None else G * scale
         iteration = 0
         while iteration < max_iter:
@@ -279,25 +283,29 @@ class SQPSolver:
                 X, J = X_try, J_try
                 message = f"stopped at i_SQP,max = {max_iter}"
                 break
-            t0 = time.perf_counter()
             X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
-            t_lin += time.perf_counter() - t0
             if not np.isfinite(J):
                 status, message = SQPStatus.NUMERICAL_ERROR, "NaN or inf in the model"
                 break
         if status is SQPStatus.QP_FAILED and not feasible:
             message += " (the initial guess violates G U <= g)"
         self._duals = y
-        return self._result(status, message, U, X, J, qp_iters, kkt, t_lin, t_qp, t_ls, t_start, y)
+        return self._result(status, message, U, X, J, qp_iters, kkt, t_qp, t_ls, t_start, y)
 
     def _model(self, x0, U, params, x_ref, u_ref):
         """Linearize at U: ``(X, J, gradient, QP data)`` of the formulation in use."""
+        t0 = time.perf_counter()
         X, A, B = self.ocp.dynamics.linearize(x0, U, params)
+        t1 = time.perf_counter()
         if self._sparse is None:
-            J, grad, H = condensing.condense(X, A, B, U, x_ref, u_ref, self._W, self._R)
-            return X, J, grad, H
-        J, grad, q, values = sparse_terms(X, A, B, U, x_ref, u_ref, self._W, self._R, self.scale)
-        return X, J, grad, (q, values)
+            J, grad, model = condensing.condense(X, A, B, U, x_ref, u_ref, self._W, self._R)
+        else:
+            J, grad, q, values = sparse_terms(X, A, B, U, x_ref, u_ref, self._W, self._R,
+                                              self.scale)
+            model = (q, values)
+        self._phase["linearize"] += t1 - t0
+        self._phase["condense"] += time.perf_counter() - t1
+        return X, J, grad, model
 
     def _qp(self, model, gs, lbs, ubs, Gs, h, y):
         """The QP in the scaled input steps, condensed (dense) or sparse."""
@@ -309,16 +317,20 @@ class SQPSolver:
         """Hs dz, for a backend that returns no duals (condensed only: sparse gives duals)."""
         return (model * self._scale_outer) @ dz
 
-    def _result(self, status, message, U, X, J, qp_iters, kkt, t_lin, t_qp, t_ls, t_start, y):
+    def _result(self, status, message, U, X, J, qp_iters, kkt, t_qp, t_ls, t_start, y):
         measured, a_priori = sqp_flops(self.ocp.n_decision, qp_iters, self.backend.eps)
         if self.settings.warn and not status.converged:
             warnings.warn(f"SQP did not converge: {status.value}: {message}",
                           SQPConvergenceWarning, stacklevel=3)
         total = time.perf_counter() - t_start
+        timings = {**self._phase, "qp": t_qp, "line_search": t_ls, "total": total}
+        phase = getattr(self._sparse or self.backend, "phase_time", None)
+        if phase:  # the backend's own split of the QP time
+            timings["qp_update"] = phase["update"] - self._qp_phase0.get("update", 0.0)
+            timings["qp_solve"] = phase["solve"] - self._qp_phase0.get("solve", 0.0)
         return SQPResult(status=status, message=message, U=U, X=X, cost=float(J),
                          sqp_iterations=len(qp_iters), qp_iterations=qp_iters, kkt=kkt,
-                         timings={"linearize": t_lin, "qp": t_qp, "line_search": t_ls,
-                                  "total": total},
+                         timings=timings,
                          flops={"measured": measured, "a_priori": a_priori}, duals=y)
 
 

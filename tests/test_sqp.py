@@ -267,7 +267,10 @@ def test_result_reports_flops_of_its_own_iterations():
     ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
     r = solve(ocp, x0, x_ref, settings=TIGHT)
     assert r.flops["measured"] == pytest.approx(sqp_flops(20, r.qp_iterations, 1e-6)[0])
-    assert set(r.timings) == {"linearize", "qp", "line_search", "total"}
+    assert set(r.timings) == {"linearize", "condense", "qp", "qp_update", "qp_solve",
+                              "line_search", "total"}
+    assert r.timings["qp_update"] + r.timings["qp_solve"] <= r.timings["qp"]
+    assert sum(r.timings[k] for k in ("linearize", "condense", "qp", "line_search")) <= r.timings["total"]
 
 
 def test_unknown_backend_lists_the_installed_ones():

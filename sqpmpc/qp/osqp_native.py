@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -74,6 +75,8 @@ class OSQPBackend:
         self._ext = None
         self._shape: tuple[int, int] | None = None
         self.setups = 0  #: how many times a workspace was set up (a test checks it stays 1)
+        #: cumulative seconds in setup/update and in the ADMM solve (the profile's split)
+        self.phase_time = {"update": 0.0, "solve": 0.0}
         #: Call the compiled solver object under ``osqp.OSQP`` directly after setup. The
         #: Python wrapper's update() and solve() cost about 35 us per QP at n = 20 (an
         #: importlib lookup per bound, a namespace of every info field), more than the
@@ -127,6 +130,7 @@ class OSQPBackend:
         if self._ext is not None and self._shape == (n, m):
             return self._solve_direct(H, q, lb, ub, G, h, x0, y0, m)
         try:
+            t0 = time.perf_counter()
             if self._shape != (n, m):
                 self._setup(H, q, lb, ub, G, h, n, m)
             else:
@@ -137,7 +141,10 @@ class OSQPBackend:
                 self._solver.update(**kwargs)
             self._solver.warm_start(x=np.zeros(n) if x0 is None else x0,
                                     y=np.zeros(n + m) if y0 is None else y0)
+            t1 = time.perf_counter()
             res = self._solver.solve(raise_error=False)
+            self.phase_time["update"] += t1 - t0
+            self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP failed: {exc}") from exc
         status = _STATUS.get(res.info.status, QPStatus.FAILED)
@@ -152,12 +159,16 @@ class OSQPBackend:
         ext, inf = self._ext, self._infinity
         lower, upper = self._limits(lb, ub, h, m)
         try:
+            t0 = time.perf_counter()
             ext.update_data_vec(q=q, l=np.maximum(lower, -inf), u=np.minimum(upper, inf))
             ext.update_data_mat(P_x=H[self._triu], P_i=None,
                                 A_x=self._a_data(G, q.size, m) if m else None, A_i=None)
             ext.warm_start(self._zeros[0] if x0 is None else x0,
                            self._zeros[1] if y0 is None else y0)
+            t1 = time.perf_counter()
             ext.solve()
+            self.phase_time["update"] += t1 - t0
+            self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP failed: {exc}") from exc
         info = ext.info
