@@ -201,7 +201,7 @@ class SparseOSQP:
         info = self._solver.info
         status = _STATUS.get(info.status, QPStatus.FAILED)
         z = self._solver.solution.x
-        if status.usable and not np.all(np.isfinite(z)):
+        if status.usable and not np.isfinite(z).all():
             status = QPStatus.FAILED
         if not status.usable:
             self._y = None

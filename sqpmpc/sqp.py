@@ -130,7 +130,7 @@ def choose_formulation(formulation: str, horizon: int, n_inputs: int, backend: Q
 
 def _finite(model) -> bool:
     parts = model if isinstance(model, tuple) else (model,)
-    return all(bool(np.all(np.isfinite(p))) for p in parts)
+    return all(bool(np.isfinite(p).all()) for p in parts)
 
 
 class SQPSolver:
@@ -193,10 +193,12 @@ class SQPSolver:
             raise DimensionError(f"U0 must hold N x nu = {N} x {nu} inputs, got shape "
                                  f"{np.shape(U0)}; pass an ({N}, {nu}) array or None")
         U = np.zeros((N, nu)) if U0 is None else np.array(U0, dtype=np.float64).reshape(N, nu)
-        U = np.clip(np.nan_to_num(U), lb, ub)
+        if not np.isfinite(U).all():
+            U = np.nan_to_num(U)
+        U = U.clip(lb, ub)
         scale = self.scale
         dyn, W, R = ocp.dynamics, self._W, self._R
-        feasible = G is None or bool(np.all(G @ U.ravel() <= g + FEASIBILITY_TOL * (1 + np.abs(g))))
+        feasible = G is None or bool((G @ U.ravel() <= g + FEASIBILITY_TOL * (1 + np.abs(g))).all())
         t_qp = t_ls = 0.0
         self._phase = dict.fromkeys(("linearize", "condense"), 0.0)
         qp_backend = self._sparse or self.backend
@@ -207,7 +209,7 @@ class SQPSolver:
                             self._duals.size == N * nu + ocp.n_general) else None
 
         X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
-        if not (np.isfinite(J) and np.all(np.isfinite(grad)) and _finite(model)):
+        if not (np.isfinite(J) and np.isfinite(grad).all() and _finite(model)):
             return self._result(SQPStatus.NUMERICAL_ERROR, "NaN or inf in the model at the "
                                 "initial guess", U, X, J, qp_iters, kkt, t_qp, t_ls, t_start, y)
         Gs = None if G is None else G * scale
@@ -222,7 +224,7 @@ class SQPSolver:
                           Gs, h, y)
             t_qp += time.perf_counter() - t0
             qp_iters.append(qp.iterations)
-            if not qp.status.usable or qp.x is None or not np.all(np.isfinite(qp.x)):
+            if not qp.status.usable or qp.x is None or not np.isfinite(qp.x).all():
                 status = SQPStatus.QP_FAILED
                 message = f"QP {iteration} failed: {qp.message or qp.status.value}"
                 break
@@ -235,8 +237,8 @@ class SQPSolver:
                     residual += Gs.T @ y[N * nu:]
             else:
                 residual = self._hessian_product(model, dz)
-            kkt = float(np.max(np.abs(residual)))
-            step = float(np.max(np.abs(dz)))
+            kkt = float(np.abs(residual).max())
+            step = float(np.abs(dz).max())
             if feasible and kkt <= s.kkt_tol * max(1.0, abs(J)):
                 status, message = SQPStatus.CONVERGED, f"KKT residual {kkt:.2e} after {iteration} QPs"
                 break
@@ -256,7 +258,7 @@ class SQPSolver:
             alpha = 1.0
             accepted = False
             while alpha >= s.min_alpha:
-                U_try = np.clip(U + alpha * d, lb, ub)
+                U_try = (U + alpha * d).clip(lb, ub)
                 X_try = dyn.rollout(x0, U_try, params)
                 J_try = condensing.cost(X_try, U_try, x_ref, u_ref, W, R)
                 if np.isfinite(J_try) and (not feasible or J_try <= J + s.armijo * alpha * slope):

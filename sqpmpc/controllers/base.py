@@ -83,7 +83,9 @@ class SafeCommand:
 
     def valid(self, thrusts: np.ndarray) -> bool:
         """Finite, and within the thrust limit up to rounding."""
-        return bool(np.all(np.isfinite(thrusts)) and np.all(np.abs(thrusts) <= self.limit * (1 + 1e-9)))
+        thrusts = np.asarray(thrusts)
+        return bool(np.isfinite(thrusts).all()
+                    and (np.abs(thrusts) <= self.limit * (1 + 1e-9)).all())
 
     def clip(self, thrusts: np.ndarray) -> np.ndarray:
         """Thrusts clipped to the limit (rounding beyond it removed)."""

@@ -141,7 +141,7 @@ class DMPC:
         except SQPMPCError:
             result = None
         elapsed = (time.perf_counter() - start) * 1e3
-        if result is None or not result.status.usable or not np.all(np.isfinite(result.U)):
+        if result is None or not result.status.usable or not np.isfinite(result.U).all():
             return None, elapsed, result
         return result.U[:, 0], elapsed, result
 
@@ -165,7 +165,7 @@ class DMPC:
         tau_star, subs, failures, relaxed = self._solve_all(t, x, times, x_ref, probs, max_iter)
         thrusts = self.vehicle.allocate(tau_star[0])
         status = fallback(failures[0]) if failures else (RELAXED if relaxed else OK)
-        if not np.all(np.isfinite(tau_star)) or not self.safe.valid(thrusts):
+        if not np.isfinite(tau_star).all() or not self.safe.valid(thrusts):
             thrusts = self._safe_thrusts(t, x)
             status = fallback(failures[0] if failures else "thrust_limit")
         else:

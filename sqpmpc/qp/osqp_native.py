@@ -148,7 +148,7 @@ class OSQPBackend:
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP failed: {exc}") from exc
         status = _STATUS.get(res.info.status, QPStatus.FAILED)
-        x = res.x if status.usable and np.all(np.isfinite(res.x)) else None
+        x = res.x if status.usable and np.isfinite(res.x).all() else None
         if x is None and status.usable:
             status = QPStatus.FAILED
         return QPSolution(x=x, y=res.y if x is not None else None, status=status,
@@ -174,7 +174,7 @@ class OSQPBackend:
         info = ext.info
         status = _STATUS.get(info.status, QPStatus.FAILED)
         x = ext.solution.x
-        if status.usable and not np.all(np.isfinite(x)):
+        if status.usable and not np.isfinite(x).all():
             status = QPStatus.FAILED
         if not status.usable:
             return QPSolution(None, None, status, int(info.iter), info.status)
