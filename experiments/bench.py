@@ -52,8 +52,12 @@ def machine() -> dict:
 
 def _stats(ms) -> dict:
     ms = np.asarray(ms, dtype=float)
-    return {"min": float(ms.min()), "median": float(np.median(ms)),
-            "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
+    return {
+        "min": float(ms.min()),
+        "median": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(ms.max()),
+    }
 
 
 def _closed_loop(make_step, trajectory: str, steps: int, horizon: int) -> dict:
@@ -85,13 +89,19 @@ def _closed_loop(make_step, trajectory: str, steps: int, horizon: int) -> dict:
         U = shift(U_new)
         p_d = reference.states(np.array([t + 0.1]))[0]
         errors.append(np.hypot(x[0] - p_d[0], x[1] - p_d[1]))
-    return {"solve_ms": _stats(times), "position_rmse": float(np.sqrt(np.mean(np.square(errors)))),
-            "failures": failures, "max_abs_thrust": max_thrust,
-            "qp_iter_per_step": float(np.mean(qp_iters)), "first_inputs": np.array(first_inputs)}
+    return {
+        "solve_ms": _stats(times),
+        "position_rmse": float(np.sqrt(np.mean(np.square(errors)))),
+        "failures": failures,
+        "max_abs_thrust": max_thrust,
+        "qp_iter_per_step": float(np.mean(qp_iters)),
+        "first_inputs": np.array(first_inputs),
+    }
 
 
 def engine_step(horizon: int, backend: str = "osqp"):
     """The engine's NMPC as a ``make_step``."""
+
     def make_step(reference):
         nmpc = NMPC(FalconVehicle(), reference, horizon, backend)
         # Untimed: loading the cached compiled kernels and the first OSQP setup, as the
@@ -101,7 +111,9 @@ def engine_step(horizon: int, backend: str = "osqp"):
         def solve_step(t, x, U_warm):
             result = nmpc.plan(t, x, U_warm)
             return result.U, result.status.usable, result.qp_iterations_total
+
         return solve_step
+
     return make_step
 
 
@@ -127,27 +139,45 @@ def casadi_step(horizon: int, method: str):
         tau = ca.mtimes(ca.DM(B), U[:, k])
         J += vehicle.r_weight * ca.sumsqr(U[:, k])
         psi, u, v, r = x[2], x[3], x[4], x[5]
-        f = ca.vertcat(u * ca.cos(psi) - v * ca.sin(psi), u * ca.sin(psi) + v * ca.cos(psi), r,
-                       (th.M_vdot * v * r - th.X_u * u - th.D_u * u * ca.fabs(u) + tau[0]) / th.M_udot,
-                       (-th.M_udot * u * r - th.Y_v * v - th.D_v * v * ca.fabs(v) + tau[1]) / th.M_vdot,
-                       ((th.M_udot - th.M_vdot) * u * v - th.N_r * r - th.D_r * r * ca.fabs(r)
-                        + tau[2]) / th.M_rdot)
+        f = ca.vertcat(
+            u * ca.cos(psi) - v * ca.sin(psi),
+            u * ca.sin(psi) + v * ca.cos(psi),
+            r,
+            (th.M_vdot * v * r - th.X_u * u - th.D_u * u * ca.fabs(u) + tau[0]) / th.M_udot,
+            (-th.M_udot * u * r - th.Y_v * v - th.D_v * v * ca.fabs(v) + tau[1]) / th.M_vdot,
+            ((th.M_udot - th.M_vdot) * u * v - th.N_r * r - th.D_r * r * ca.fabs(r) + tau[2])
+            / th.M_rdot,
+        )
         x = x + 0.1 * f
     nlp = {"x": ca.vec(U), "p": p, "f": J}
     if method == "ipopt":
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-8, "ipopt.warm_start_init_point": "yes",
-                "ipopt.bound_relax_factor": 0.0}
+        opts = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-8,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.bound_relax_factor": 0.0,
+        }
     else:
-        opts = {"qpsol": "osqp", "print_time": False, "print_header": False,
-                "print_iteration": False, "print_status": False, "error_on_fail": False,
-                "qpsol_options": {"osqp": {"verbose": False}, "error_on_fail": False}}
+        opts = {
+            "qpsol": "osqp",
+            "print_time": False,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "error_on_fail": False,
+            "qpsol_options": {"osqp": {"verbose": False}, "error_on_fail": False},
+        }
+
     def make_step(reference):
         solver = ca.nlpsol("s", method, nlp, opts)
 
         def solve_step(t, x0, U_warm):
             return _casadi_solve(solver, reference, N, t, x0, U_warm)
+
         return solve_step
+
     return make_step
 
 
@@ -156,8 +186,7 @@ def _casadi_solve(solver, reference, N, t, x0, U_warm):
     x_ref = reference.states(t + np.arange(N + 1) * 0.1, x0)
     try:
         # vec(U) of a 4 x N matrix stacks the stages: the row-major ravel of U (N, 4)
-        sol = solver(x0=U_warm.ravel(),
-                     p=np.concatenate([x0, x_ref.ravel()]), lbx=-500, ubx=500)
+        sol = solver(x0=U_warm.ravel(), p=np.concatenate([x0, x_ref.ravel()]), lbx=-500, ubx=500)
     except RuntimeError:
         return np.full((N, 4), np.nan), False, 0
     ok = bool(solver.stats()["success"])
@@ -187,6 +216,7 @@ def peers(steps: int, horizons=(5,)) -> dict:
     out = {}
     try:
         import casadi  # noqa: F401
+
         have_casadi = True
     except ImportError:
         have_casadi = False
@@ -196,20 +226,25 @@ def peers(steps: int, horizons=(5,)) -> dict:
             if have_casadi:
                 row["casadi ipopt"] = _closed_loop(casadi_step(N, "ipopt"), trajectory, steps, N)
                 with _silenced():  # its OSQP prints every failed QP's matrices
-                    row["casadi sqpmethod+osqp"] = _closed_loop(casadi_step(N, "sqpmethod"),
-                                                                trajectory, steps, N)
+                    row["casadi sqpmethod+osqp"] = _closed_loop(
+                        casadi_step(N, "sqpmethod"), trajectory, steps, N
+                    )
                 ipopt = row["casadi ipopt"]["solve_ms"]["median"]
                 engine = row["engine (native OSQP)"]
                 row["median ratio engine/ipopt"] = engine["solve_ms"]["median"] / ipopt
-                row["max |u0 - u0_ipopt| (N)"] = float(np.max(np.abs(
-                    engine["first_inputs"] - row["casadi ipopt"]["first_inputs"])))
+                row["max |u0 - u0_ipopt| (N)"] = float(
+                    np.max(np.abs(engine["first_inputs"] - row["casadi ipopt"]["first_inputs"]))
+                )
             out[f"{trajectory} N={N}"] = row
     return out
 
 
 #: Item 2's series: (label, controller, QP formulation).
-SCALING_SERIES = (("nmpc condensed", "nmpc", "condensed"), ("nmpc sparse", "nmpc", "sparse"),
-                  ("mdmpc", "mdmpc", "auto"))
+SCALING_SERIES = (
+    ("nmpc condensed", "nmpc", "condensed"),
+    ("nmpc sparse", "nmpc", "sparse"),
+    ("mdmpc", "mdmpc", "auto"),
+)
 
 
 def horizon_scaling(steps: int, horizons) -> dict:
@@ -221,23 +256,35 @@ def horizon_scaling(steps: int, horizons) -> dict:
     for label, c, formulation in SCALING_SERIES:
         rows = []
         for N in horizons:
-            r = run(RunConfig(controller=c, trajectory="sine", horizon=N, steps=steps,
-                              formulation=formulation))
+            r = run(
+                RunConfig(
+                    controller=c, trajectory="sine", horizon=N, steps=steps, formulation=formulation
+                )
+            )
             s = r.summary()
             n_dec = (4 if c == "nmpc" else 1) * N + (6 * N if formulation == "sparse" else 0)
-            rows.append({"N": N, "decision_variables_per_qp": n_dec,
-                         "median_ms": s["solve_ms"]["median"], "mean_ms": s["solve_ms"]["mean"],
-                         "sqp_iter_per_step": s["sqp_iter_total"] / s["steps"],
-                         "qp_iter_per_step": s["qp_iter_total"] / s["steps"],
-                         "flops_measured": s["flops_measured_mean"],
-                         "flops_a_priori": s["flops_a_priori_mean"],
-                         "position_rmse": s["position_rmse"]})
+            rows.append(
+                {
+                    "N": N,
+                    "decision_variables_per_qp": n_dec,
+                    "median_ms": s["solve_ms"]["median"],
+                    "mean_ms": s["solve_ms"]["mean"],
+                    "sqp_iter_per_step": s["sqp_iter_total"] / s["steps"],
+                    "qp_iter_per_step": s["qp_iter_total"] / s["steps"],
+                    "flops_measured": s["flops_measured_mean"],
+                    "flops_a_priori": s["flops_a_priori_mean"],
+                    "position_rmse": s["position_rmse"],
+                }
+            )
         n = np.array([r["N"] for r in rows], float)
         t = np.array([r["median_ms"] for r in rows])
         slope = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if len(rows) > 1 else float("nan")
         out[label] = {"rows": rows, "time_exponent": slope}
-    faster = [a["N"] for a, b in zip(out["nmpc sparse"]["rows"], out["nmpc condensed"]["rows"],
-                                     strict=True) if a["median_ms"] < b["median_ms"]]
+    faster = [
+        a["N"]
+        for a, b in zip(out["nmpc sparse"]["rows"], out["nmpc condensed"]["rows"], strict=True)
+        if a["median_ms"] < b["median_ms"]
+    ]
     out["sparse_faster_from_N"] = min(faster) if faster else None
     return out
 
@@ -248,54 +295,78 @@ def distributed(steps: int, horizons) -> dict:
     DMPC runs its subproblems in turn and concurrently on a thread pool; wall clock and
     the flops model (10).
     """
-    series = (("nmpc", "nmpc", False), ("dmpc", "dmpc", False),
-              ("dmpc concurrent", "dmpc", True), ("mdmpc", "mdmpc", False),
-              ("rdmpc", "rdmpc", False))
+    series = (
+        ("nmpc", "nmpc", False),
+        ("dmpc", "dmpc", False),
+        ("dmpc concurrent", "dmpc", True),
+        ("mdmpc", "mdmpc", False),
+        ("rdmpc", "rdmpc", False),
+    )
     out = {}
     for label, c, concurrent in series:
         rows = []
         for N in horizons:
-            r = run(RunConfig(controller=c, trajectory="sine", horizon=N, steps=steps,
-                              parallel=concurrent))
+            r = run(
+                RunConfig(
+                    controller=c, trajectory="sine", horizon=N, steps=steps, parallel=concurrent
+                )
+            )
             s = r.summary()
             ms = r.solve_ms[1:]  # the first update also solves the centralized (7)
             parallel = [st.extra.get("parallel_ms", np.nan) for st in r.stats[1:]]
-            rows.append({"N": N, "median_ms": float(np.median(ms)),
-                         "ideal_parallel_median_ms": float(np.nanmedian(parallel))
-                         if c == "dmpc" else None,
-                         "flops_a_priori": s["flops_a_priori_mean"],
-                         "flops_measured": s["flops_measured_mean"],
-                         "position_rmse": s["position_rmse"]})
+            rows.append(
+                {
+                    "N": N,
+                    "median_ms": float(np.median(ms)),
+                    "ideal_parallel_median_ms": float(np.nanmedian(parallel))
+                    if c == "dmpc"
+                    else None,
+                    "flops_a_priori": s["flops_a_priori_mean"],
+                    "flops_measured": s["flops_measured_mean"],
+                    "position_rmse": s["position_rmse"],
+                }
+            )
         out[label] = rows
     return out
 
 
 def backends(steps: int) -> dict:
     """Item 3: every installed backend in the closed loop, N = 5, Case I."""
-    runs = {name: _closed_loop(engine_step(5, name), "sine", steps, 5)
-            for name in available_backends()}
+    runs = {
+        name: _closed_loop(engine_step(5, name), "sine", steps, 5) for name in available_backends()
+    }
     native = runs["osqp"]["first_inputs"]
-    return {name: {"success_rate": 1.0 - r["failures"] / steps, "solve_ms": r["solve_ms"],
-                   "qp_iter_per_step": r["qp_iter_per_step"],
-                   "max_distance_from_native_osqp_N": float(np.max(np.abs(r["first_inputs"] - native)))}
-            for name, r in runs.items()}
+    return {
+        name: {
+            "success_rate": 1.0 - r["failures"] / steps,
+            "solve_ms": r["solve_ms"],
+            "qp_iter_per_step": r["qp_iter_per_step"],
+            "max_distance_from_native_osqp_N": float(np.max(np.abs(r["first_inputs"] - native))),
+        }
+        for name, r in runs.items()
+    }
 
 
 def _phases(acc: dict, step_total: float, steps: int) -> dict:
-    """ms per step by phase from summed SQP timings (s) and the summed step time (s)."""
+    """Milliseconds per step by phase, from summed SQP timings and step times (s)."""
     per = {k: v / steps * 1e3 for k, v in acc.items()}
     sqp_other = per["total"] - per["linearize"] - per["condense"] - per["qp"] - per["line_search"]
-    return {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": {
-        "linearization (numba)": per["linearize"],
-        "condensing (numba)": per["condense"],
-        "QP setup/update (OSQP)": per["qp_update"],
-        "QP solve (OSQP ADMM)": per["qp_solve"],
-        "QP call overhead (bounds, result)": per["qp"] - per["qp_update"] - per["qp_solve"],
-        "line search (rollout + cost)": per["line_search"],
-        "SQP loop overhead (Python)": sqp_other,
-        "controller overhead (reference, warm start, assumed trajectories, contraction)":
-            step_total / steps * 1e3 - per["total"],
-    }}
+    return {
+        "mean_step_ms": step_total / steps * 1e3,
+        "phases_ms_per_step": {
+            "linearization (numba)": per["linearize"],
+            "condensing (numba)": per["condense"],
+            "QP setup/update (OSQP)": per["qp_update"],
+            "QP solve (OSQP ADMM)": per["qp_solve"],
+            "QP call overhead (bounds, result)": per["qp"] - per["qp_update"] - per["qp_solve"],
+            "line search (rollout + cost)": per["line_search"],
+            "SQP loop overhead (Python)": sqp_other,
+            "controller (reference, warm start, assumed trajectories, contraction)": step_total
+            / steps
+            * 1e3
+            - per["total"],
+        },
+    }
 
 
 def _timed(solver, acc: dict):
@@ -307,6 +378,7 @@ def _timed(solver, acc: dict):
         for key in acc:
             acc[key] += result.timings[key]
         return result
+
     solver.solve = timed
 
 
@@ -316,11 +388,15 @@ def profile(steps: int) -> dict:
     law = Backstepping(reference)
     out = {}
     for name in ("nmpc", "mdmpc"):
-        ctrl = (NMPC(FalconVehicle(), reference, 5, safe_law=law) if name == "nmpc"
-                else MDMPC(FalconVehicle(), reference, law, 5))
+        ctrl = (
+            NMPC(FalconVehicle(), reference, 5, safe_law=law)
+            if name == "nmpc"
+            else MDMPC(FalconVehicle(), reference, law, 5)
+        )
         ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
-        acc = dict.fromkeys(("linearize", "condense", "qp", "qp_update", "qp_solve",
-                             "line_search", "total"), 0.0)
+        acc = dict.fromkeys(
+            ("linearize", "condense", "qp", "qp_update", "qp_solve", "line_search", "total"), 0.0
+        )
         solvers = [ctrl.solver] if name == "nmpc" else [p.solver for p in ctrl.problems(5)]
         for solver in solvers:
             _timed(solver, acc)
@@ -344,8 +420,9 @@ def run_benchmarks(out: Path, quick: bool = False) -> dict:
     print("horizon scaling ...", flush=True)
     report["horizon_scaling"] = horizon_scaling(steps if quick else 150, horizons)
     print("distributed against centralized ...", flush=True)
-    report["distributed"] = distributed(steps if quick else 150, horizons[:3] if quick
-                                        else (5, 10, 20, 40))
+    report["distributed"] = distributed(
+        steps if quick else 150, horizons[:3] if quick else (5, 10, 20, 40)
+    )
     print("backends ...", flush=True)
     report["backends"] = backends(steps if quick else 100)
     print("profile ...", flush=True)
@@ -360,64 +437,113 @@ def run_benchmarks(out: Path, quick: bool = False) -> dict:
 
 def _without_inputs(peer_rows: dict) -> dict:
     """Drop the per-step first inputs, kept only for comparing backends."""
-    return {case: {name: ({k: v for k, v in row.items() if k != "first_inputs"}
-                          if isinstance(row, dict) else row) for name, row in rows.items()}
-            for case, rows in peer_rows.items()}
+    return {
+        case: {
+            name: (
+                {k: v for k, v in row.items() if k != "first_inputs"}
+                if isinstance(row, dict)
+                else row
+            )
+            for name, row in rows.items()
+        }
+        for case, rows in peer_rows.items()
+    }
 
 
 def _markdown(r: dict) -> str:
     m = r["machine"]
-    lines = ["# sqpmpc benchmarks", "",
-             f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, "
-             f"numba {m['numba']}, osqp {m['osqp']}, qpsolvers {m['qpsolvers']}, casadi {m['casadi']}. "
-             f"{r['steps']} closed-loop steps{' (quick)' if r['quick'] else ''}.", "",
-             "## Peers on the identical OCP (thrust space, Euler, warm start from the shifted solution)", "",
-             "| case | solver | min ms | median ms | p95 ms | max ms | RMSE (m) | failures | max thrust (N) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# sqpmpc benchmarks",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, "
+        f"numba {m['numba']}, osqp {m['osqp']}, qpsolvers {m['qpsolvers']}, casadi {m['casadi']}. "
+        f"{r['steps']} closed-loop steps{' (quick)' if r['quick'] else ''}.",
+        "",
+        "## Peers on the identical OCP (thrust space, Euler, warm start from the shifted solution)",
+        "",
+        "| case | solver | min ms | median ms | p95 ms | max ms | RMSE (m) | failures |"
+        " max thrust (N) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for case, row in r["peers"].items():
         for name, v in row.items():
             if not isinstance(v, dict):
                 continue
             s = v["solve_ms"]
-            lines.append(f"| {case} | {name} | {s['min']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
-                         f"{s['max']:.3f} | {v['position_rmse']:.6f} | {v['failures']} | {v['max_abs_thrust']:.1f} |")
+            lines.append(
+                f"| {case} | {name} | {s['min']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
+                f"{s['max']:.3f} | {v['position_rmse']:.6f} | {v['failures']} |"
+                f" {v['max_abs_thrust']:.1f} |"
+            )
         if "median ratio engine/ipopt" in row:
-            lines.append(f"| {case} | **median ratio engine / IPOPT** | | {row['median ratio engine/ipopt']:.3f} | | | | | |")
-            lines.append(f"| {case} | max first-thrust distance engine - IPOPT (N) | | "
-                         f"{row['max |u0 - u0_ipopt| (N)']:.3g} | | | | | |")
-    lines += ["", "## Horizon scaling (Case I)", "",
-              "| controller | N | vars/QP | median ms | SQP it/step | QP it/step | flops measured | flops a priori |",
-              "|---|---|---|---|---|---|---|---|"]
+            lines.append(
+                f"| {case} | **median ratio engine / IPOPT** | |"
+                f" {row['median ratio engine/ipopt']:.3f} | | | | | |"
+            )
+            lines.append(
+                f"| {case} | max first-thrust distance engine - IPOPT (N) | | "
+                f"{row['max |u0 - u0_ipopt| (N)']:.3g} | | | | | |"
+            )
+    lines += [
+        "",
+        "## Horizon scaling (Case I)",
+        "",
+        "| controller | N | vars/QP | median ms | SQP it/step | QP it/step | flops measured |"
+        " flops a priori |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     scaling = {k: v for k, v in r["horizon_scaling"].items() if isinstance(v, dict)}
     for c, v in scaling.items():
         for row in v["rows"]:
-            lines.append(f"| {c} | {row['N']} | {row['decision_variables_per_qp']} | {row['median_ms']:.3f} | "
-                         f"{row['sqp_iter_per_step']:.2f} | {row['qp_iter_per_step']:.1f} | "
-                         f"{row['flops_measured']:.3g} | {row['flops_a_priori']:.3g} |")
+            lines.append(
+                f"| {c} | {row['N']} | {row['decision_variables_per_qp']} |"
+                f" {row['median_ms']:.3f} | "
+                f"{row['sqp_iter_per_step']:.2f} | {row['qp_iter_per_step']:.1f} | "
+                f"{row['flops_measured']:.3g} | {row['flops_a_priori']:.3g} |"
+            )
         lines.append(f"| {c} | fitted exponent of time in N | | {v['time_exponent']:.2f} | | | | |")
-    lines += ["", f"The sparse QP beats condensing from N = "
-              f"{r['horizon_scaling']['sparse_faster_from_N']} on (first N measured where it is "
-              "faster); `formulation='auto'` switches at N = 12.", "",
-              "## Distributed against centralized (Fig. 5; Case I, per update after the first)", "",
-              "| controller | N | median ms | ideal parallel ms | flops a priori (10) | "
-              "flops measured | RMSE (m) |", "|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"The sparse QP beats condensing from N = "
+        f"{r['horizon_scaling']['sparse_faster_from_N']} on (first N measured where it is "
+        "faster); `formulation='auto'` switches at N = 12.",
+        "",
+        "## Distributed against centralized (Fig. 5; Case I, per update after the first)",
+        "",
+        "| controller | N | median ms | ideal parallel ms | flops a priori (10) | "
+        "flops measured | RMSE (m) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for c, rows in r["distributed"].items():
         for row in rows:
             ideal = row["ideal_parallel_median_ms"]
-            lines.append(f"| {c} | {row['N']} | {row['median_ms']:.3f} | "
-                         f"{'' if ideal is None else f'{ideal:.3f}'} | "
-                         f"{row['flops_a_priori']:.3g} | {row['flops_measured']:.3g} | "
-                         f"{row['position_rmse']:.4f} |")
-    lines += ["", "## QP backends (centralized NMPC, N = 5, Case I)", "",
-              "| backend | success | median ms | p95 ms | QP it/step | max distance from native OSQP (N) |",
-              "|---|---|---|---|---|---|"]
+            lines.append(
+                f"| {c} | {row['N']} | {row['median_ms']:.3f} | "
+                f"{'' if ideal is None else f'{ideal:.3f}'} | "
+                f"{row['flops_a_priori']:.3g} | {row['flops_measured']:.3g} | "
+                f"{row['position_rmse']:.4f} |"
+            )
+    lines += [
+        "",
+        "## QP backends (centralized NMPC, N = 5, Case I)",
+        "",
+        "| backend | success | median ms | p95 ms | QP it/step |"
+        " max distance from native OSQP (N) |",
+        "|---|---|---|---|---|---|",
+    ]
     for name, v in r["backends"].items():
-        lines.append(f"| {name} | {v['success_rate']:.2f} | {v['solve_ms']['median']:.3f} | "
-                     f"{v['solve_ms']['p95']:.3f} | {v['qp_iter_per_step']:.1f} | "
-                     f"{v['max_distance_from_native_osqp_N']:.2e} |")
+        lines.append(
+            f"| {name} | {v['success_rate']:.2f} | {v['solve_ms']['median']:.3f} | "
+            f"{v['solve_ms']['p95']:.3f} | {v['qp_iter_per_step']:.1f} | "
+            f"{v['max_distance_from_native_osqp_N']:.2e} |"
+        )
     for name, prof in r["profile"].items():
-        lines += ["", f"## Where the time of a {name} step goes (N = 5, Case I, ms per step; "
-                  f"mean step {prof['mean_step_ms']:.4f} ms)", ""]
+        lines += [
+            "",
+            f"## Where the time of a {name} step goes (N = 5, Case I, ms per step; "
+            f"mean step {prof['mean_step_ms']:.4f} ms)",
+            "",
+        ]
         for k, v in prof["phases_ms_per_step"].items():
             lines.append(f"- {k}: {v:.4f}")
     return "\n".join(lines) + "\n"
@@ -427,14 +553,19 @@ def _plot(r: dict, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     from sqpmpc.plotting import COLOURS, save_figure
+
     fig, ax = plt.subplots(figsize=(6, 4))
     styles = {"nmpc condensed": "o-", "nmpc sparse": "s--", "mdmpc": "o-"}
     for c, v in r["horizon_scaling"].items():
         if not isinstance(v, dict):
             continue
-        ax.loglog([row["N"] for row in v["rows"]], [row["median_ms"] for row in v["rows"]],
-                  styles.get(c, "o-"), color=COLOURS.get(c.split()[0]),
-                  label=f"{c} (exponent {v['time_exponent']:.2f})")
+        ax.loglog(
+            [row["N"] for row in v["rows"]],
+            [row["median_ms"] for row in v["rows"]],
+            styles.get(c, "o-"),
+            color=COLOURS.get(c.split()[0]),
+            label=f"{c} (exponent {v['time_exponent']:.2f})",
+        )
     ax.set_xlabel("horizon N")
     ax.set_ylabel("median time per step (ms)")
     ax.legend()
@@ -450,11 +581,17 @@ def _plot(r: dict, out: Path) -> None:
     for c, rows in r["distributed"].items():
         N = [row["N"] for row in rows]
         style = "s--" if "concurrent" in c else "o-"
-        wall.loglog(N, [row["median_ms"] for row in rows], style,
-                    color=COLOURS.get(c.split()[0]), label=c)
+        wall.loglog(
+            N, [row["median_ms"] for row in rows], style, color=COLOURS.get(c.split()[0]), label=c
+        )
         if "concurrent" not in c:
-            model.loglog(N, [row["flops_a_priori"] for row in rows], style,
-                         color=COLOURS.get(c.split()[0]), label=c)
+            model.loglog(
+                N,
+                [row["flops_a_priori"] for row in rows],
+                style,
+                color=COLOURS.get(c.split()[0]),
+                label=c,
+            )
     wall.set_ylabel("median time per update (ms)")
     model.set_ylabel("flops per update, model (10)")
     for ax in (wall, model):

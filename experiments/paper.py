@@ -79,20 +79,48 @@ def final_error(result: SimulationResult) -> float:
 
 def planned_runs(plan: Plan, base: RunConfig) -> list[tuple[str, str, RunConfig]]:
     """(figure folder, case folder, config) of every run but Fig. 6's binding budget."""
-    runs = [("fig01-02_tracking", case, replace(base, controller=c, trajectory=case))
-            for case in CASES for c in ALL]
-    runs += [("fig03-04_lost_stability", f"{case}_N{N}",
-              replace(base, controller=c, trajectory=case, horizon=N))
-             for case, N in plan.lost for c in MPC]
-    runs += [("fig05_computation", f"{case}_N{N}",
-              replace(base, controller=c, trajectory=case, horizon=N))
-             for case in CASES for N in plan.horizons if N != 5 for c in MPC]
-    runs += [("fig09-10_robustness", case, replace(base, controller=c, trajectory=case,
-                                                   plant_error=0.2, disturbance="paper"))
-             for case in CASES for c in ALL]
-    runs += [("fig11-12_mismatched", case,
-              replace(base, controller="dmpc", trajectory=case, delayed_neighbours=True))
-             for case in CASES]
+    runs = [
+        ("fig01-02_tracking", case, replace(base, controller=c, trajectory=case))
+        for case in CASES
+        for c in ALL
+    ]
+    runs += [
+        (
+            "fig03-04_lost_stability",
+            f"{case}_N{N}",
+            replace(base, controller=c, trajectory=case, horizon=N),
+        )
+        for case, N in plan.lost
+        for c in MPC
+    ]
+    runs += [
+        (
+            "fig05_computation",
+            f"{case}_N{N}",
+            replace(base, controller=c, trajectory=case, horizon=N),
+        )
+        for case in CASES
+        for N in plan.horizons
+        if N != 5
+        for c in MPC
+    ]
+    runs += [
+        (
+            "fig09-10_robustness",
+            case,
+            replace(base, controller=c, trajectory=case, plant_error=0.2, disturbance="paper"),
+        )
+        for case in CASES
+        for c in ALL
+    ]
+    runs += [
+        (
+            "fig11-12_mismatched",
+            case,
+            replace(base, controller="dmpc", trajectory=case, delayed_neighbours=True),
+        )
+        for case in CASES
+    ]
     return runs
 
 
@@ -112,9 +140,12 @@ def reproduce(out: Path, quick: bool = False, progress: bool = True) -> dict:
         for case in CASES:
             mdmpc = study.runs[("fig01-02_tracking", case, "mdmpc")]
             budgets[case] = float(np.median(mdmpc.solve_ms)) / 1e3
-            study.run("fig06_rdmpc_time", case,
-                      replace(base, controller="rdmpc", trajectory=case,
-                              time_budget=budgets[case]), label="rdmpc_binding")
+            study.run(
+                "fig06_rdmpc_time",
+                case,
+                replace(base, controller="rdmpc", trajectory=case, time_budget=budgets[case]),
+                label="rdmpc_binding",
+            )
     elapsed = time.perf_counter() - start
     figures = out / "figures"
     draw_figures(study, plan, budgets, figures)
@@ -129,8 +160,9 @@ def _path_plot(ax, runs: dict[str, SimulationResult], title: str) -> None:
     ax.plot(first.x_d[:, 0], first.x_d[:, 1], color=COLOURS["ref"], lw=1.5, label=LABELS["ref"])
     for name, r in runs.items():
         key = name.split("_")[0]
-        ax.plot(r.x[:, 0], r.x[:, 1], color=COLOURS.get(key, "grey"), lw=1,
-                label=LABELS.get(key, name))
+        ax.plot(
+            r.x[:, 0], r.x[:, 1], color=COLOURS.get(key, "grey"), lw=1, label=LABELS.get(key, name)
+        )
     ax.set_title(title)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -146,28 +178,40 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
     fmts = ("png", "pdf")
     for i, case in enumerate(CASES, start=1):
         fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(ax, {c: R[("fig01-02_tracking", case, c)] for c in ALL},
-                   f"Fig. {i}: tracking, {CASES[case]}, N = 5")
+        _path_plot(
+            ax,
+            {c: R[("fig01-02_tracking", case, c)] for c in ALL},
+            f"Fig. {i}: tracking, {CASES[case]}, N = 5",
+        )
         save_figure(fig, folder / f"fig{i:02d}_tracking_{case}", fmts)
     for j, (case, N) in enumerate(plan.lost):
         # The paper's Figs 3-4 first; the other (case, N) pairs are supplementary.
         name = f"Fig. {3 + j}" if j < 2 else "Supplement"
         stem = f"fig{3 + j:02d}" if j < 2 else "supp"
         fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(ax, {c: R[("fig03-04_lost_stability", f"{case}_N{N}", c)] for c in MPC},
-                   f"{name}: lost stability, {CASES[case]}, N = {N}")
+        _path_plot(
+            ax,
+            {c: R[("fig03-04_lost_stability", f"{case}_N{N}", c)] for c in MPC},
+            f"{name}: lost stability, {CASES[case]}, N = {N}",
+        )
         save_figure(fig, folder / f"{stem}_lost_stability_{case}_N{N}", fmts)
     # Fig 5: time and flops per update against N.
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
     for row, case in enumerate(CASES):
-        for col, (key, ylabel) in enumerate((("time", "mean time per update (ms)"),
-                                             ("flops", "flops per update, (10) a priori"))):
+        for col, (key, ylabel) in enumerate(
+            (("time", "mean time per update (ms)"), ("flops", "flops per update, (10) a priori"))
+        ):
             ax = axes[row, col]
             width = 0.8 / len(MPC)
             for k, c in enumerate(MPC):
                 vals = [_per_update(R, case, N, c, key) for N in plan.horizons]
-                ax.bar(np.arange(len(plan.horizons)) + k * width, vals, width,
-                       color=COLOURS[c], label=LABELS[c])
+                ax.bar(
+                    np.arange(len(plan.horizons)) + k * width,
+                    vals,
+                    width,
+                    color=COLOURS[c],
+                    label=LABELS[c],
+                )
             ax.set_xticks(np.arange(len(plan.horizons)) + 0.4 - width / 2)
             ax.set_xticklabels([f"N = {N}" for N in plan.horizons])
             ax.set_yscale("log")
@@ -212,20 +256,28 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
         save_figure(fig, folder / f"fig{i:02d}_thrusts_{case}", fmts)
     for i, case in enumerate(CASES, start=9):
         fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(ax, {c: R[("fig09-10_robustness", case, c)] for c in ALL},
-                   f"Fig. {i}: 20% model error and disturbance, {CASES[case]}")
+        _path_plot(
+            ax,
+            {c: R[("fig09-10_robustness", case, c)] for c in ALL},
+            f"Fig. {i}: 20% model error and disturbance, {CASES[case]}",
+        )
         save_figure(fig, folder / f"fig{i:02d}_robustness_{case}", fmts)
     for i, case in enumerate(CASES, start=11):
         fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(ax, {"dmpc": R[("fig11-12_mismatched", case, "dmpc")]},
-                   f"Fig. {i}: DMPC, mismatched assumed trajectories, {CASES[case]}")
+        _path_plot(
+            ax,
+            {"dmpc": R[("fig11-12_mismatched", case, "dmpc")]},
+            f"Fig. {i}: DMPC, mismatched assumed trajectories, {CASES[case]}",
+        )
         save_figure(fig, folder / f"fig{i:02d}_mismatched_{case}", fmts)
 
 
 def _budget_runs(R, case: str, budgets: dict) -> list[tuple[str, float, SimulationResult]]:
     """RDMPC under the paper's t_max = 0.1 s and under the budget that binds here."""
-    return [("rdmpc", 0.1, R[("fig01-02_tracking", case, "rdmpc")]),
-            ("rdmpc_binding", budgets[case], R[("fig06_rdmpc_time", case, "rdmpc_binding")])]
+    return [
+        ("rdmpc", 0.1, R[("fig01-02_tracking", case, "rdmpc")]),
+        ("rdmpc_binding", budgets[case], R[("fig06_rdmpc_time", case, "rdmpc_binding")]),
+    ]
 
 
 def _run_at(R, case, N, c) -> SimulationResult:
@@ -247,52 +299,86 @@ def _per_update(R, case, N, c, key) -> float:
 
 # -- claims ----------------------------------------------------------------------------
 def _claim(claim_id, statement, confirmed, numbers, note=""):
-    return {"id": claim_id, "paper": statement, "verdict": "CONFIRMED" if confirmed else "NOT CONFIRMED",
-            "numbers": numbers, "note": note}
+    return {
+        "id": claim_id,
+        "paper": statement,
+        "verdict": "CONFIRMED" if confirmed else "NOT CONFIRMED",
+        "numbers": numbers,
+        "note": note,
+    }
 
 
 def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
     """Every listed claim, with its verdict computed from the runs."""
     R = study.runs
     claims = []
-    errs = {f"{c} {CASES[case]}": final_error(R[("fig01-02_tracking", case, c)])
-            for case in CASES for c in ALL}
-    claims.append(_claim(
-        "converge_N5", "All five controllers drive the AUV to the reference with N = 5 (Figs 1-2).",
-        all(e < CONVERGED_TOL for e in errs.values()),
-        {"mean position error over the last 10 s (m)": errs, "threshold (m)": CONVERGED_TOL}))
+    errs = {
+        f"{c} {CASES[case]}": final_error(R[("fig01-02_tracking", case, c)])
+        for case in CASES
+        for c in ALL
+    }
+    claims.append(
+        _claim(
+            "converge_N5",
+            "All five controllers drive the AUV to the reference with N = 5 (Figs 1-2).",
+            all(e < CONVERGED_TOL for e in errs.values()),
+            {"mean position error over the last 10 s (m)": errs, "threshold (m)": CONVERGED_TOL},
+        )
+    )
 
-    settle = {f"{c} {CASES[case]}": settling_time(R[("fig01-02_tracking", case, c)])
-              for case in CASES for c in ALL}
-    faster = all(settle[f"{c} {CASES[case]}"] < settle[f"bsc {CASES[case]}"]
-                 for case in CASES for c in MPC)
-    claims.append(_claim(
-        "mpc_faster", "With the MPC controllers the AUV converges faster than with BSC.",
-        faster, {f"settling time to {SETTLE_TOL} m (s)": settle}))
+    settle = {
+        f"{c} {CASES[case]}": settling_time(R[("fig01-02_tracking", case, c)])
+        for case in CASES
+        for c in ALL
+    }
+    faster = all(
+        settle[f"{c} {CASES[case]}"] < settle[f"bsc {CASES[case]}"] for case in CASES for c in MPC
+    )
+    claims.append(
+        _claim(
+            "mpc_faster",
+            "With the MPC controllers the AUV converges faster than with BSC.",
+            faster,
+            {f"settling time to {SETTLE_TOL} m (s)": settle},
+        )
+    )
 
     lost = {}
     for case, N in plan.lost:
         for c in MPC:
             lost[f"{c} {CASES[case]} N={N}"] = final_error(
-                R[("fig03-04_lost_stability", f"{case}_N{N}", c)])
+                R[("fig03-04_lost_stability", f"{case}_N{N}", c)]
+            )
     expected_divergent = [("nmpc", "eight", 1), ("dmpc", "eight", 1), ("dmpc", "sine", 2)]
     if ("sine", 1) in plan.lost:
         expected_divergent += [("dmpc", "sine", 1)]
-    div = {f"{c} {CASES[case]} N={N}": lost[f"{c} {CASES[case]} N={N}"]
-           for c, case, N in expected_divergent if f"{c} {CASES[case]} N={N}" in lost}
+    div = {
+        f"{c} {CASES[case]} N={N}": lost[f"{c} {CASES[case]} N={N}"]
+        for c, case, N in expected_divergent
+        if f"{c} {CASES[case]} N={N}" in lost
+    }
     stable = {k: v for k, v in lost.items() if k.split()[0] in ("mdmpc", "rdmpc")}
-    claims.append(_claim(
-        "lost_stability_diverge",
-        "NMPC with N = 1 and DMPC with N = 1 and N = 2 diverge (Figs 3-4).",
-        all(v > DIVERGED_TOL for v in div.values()),
-        {"mean position error over the last 10 s (m)": div, "divergence threshold (m)": DIVERGED_TOL}))
-    claims.append(_claim(
-        "lost_stability_modified_converge",
-        "mDMPC and rDMPC converge with the same bad horizons (Figs 3-4).",
-        all(v < CONVERGED_TOL for v in stable.values()),
-        {"mean position error over the last 10 s (m)": stable, "threshold (m)": CONVERGED_TOL},
-        "Theorem 2 guarantees asymptotic convergence when h stays within tau_max; "
-        "steps where it does not are relaxed."))
+    claims.append(
+        _claim(
+            "lost_stability_diverge",
+            "NMPC with N = 1 and DMPC with N = 1 and N = 2 diverge (Figs 3-4).",
+            all(v > DIVERGED_TOL for v in div.values()),
+            {
+                "mean position error over the last 10 s (m)": div,
+                "divergence threshold (m)": DIVERGED_TOL,
+            },
+        )
+    )
+    claims.append(
+        _claim(
+            "lost_stability_modified_converge",
+            "mDMPC and rDMPC converge with the same bad horizons (Figs 3-4).",
+            all(v < CONVERGED_TOL for v in stable.values()),
+            {"mean position error over the last 10 s (m)": stable, "threshold (m)": CONVERGED_TOL},
+            "Theorem 2 guarantees asymptotic convergence when h stays within tau_max; "
+            "steps where it does not are relaxed.",
+        )
+    )
 
     times, flops, parallel = {}, {}, {}
     for case in CASES:
@@ -301,22 +387,48 @@ def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
                 key = f"{c} {CASES[case]} N={N}"
                 times[key] = _per_update(R, case, N, c, "time")
                 flops[key] = _per_update(R, case, N, c, "flops")
-                parallel[key] = _per_update(R, case, N, c, "parallel") if c != "nmpc" else times[key]
-    wall = all(times[f"{c} {CASES[case]} N={N}"] < times[f"nmpc {CASES[case]} N={N}"]
-               for case in CASES for N in plan.horizons for c in DISTRIBUTED)
-    claims.append(_claim(
-        "distributed_faster_wallclock",
-        "Each distributed implementation takes less time per update than NMPC (Fig. 5, wall clock).",
-        wall, {"mean time per update (ms), subproblems in sequence": times,
-               "DMPC/mDMPC/rDMPC slowest subproblem per update (ms), the ideal parallel time": parallel},
-        "Here each subproblem costs about as much Python and QP-call overhead as the whole "
-        "centralized problem, which is small (4N variables) for this engine."))
-    fl = all(flops[f"{c} {CASES[case]} N={N}"] < flops[f"nmpc {CASES[case]} N={N}"]
-             for case in CASES for N in plan.horizons for c in DISTRIBUTED)
-    claims.append(_claim(
-        "distributed_faster_flops",
-        "Each distributed implementation needs fewer flops per update than NMPC (Fig. 5, flops model (10)).",
-        fl, {"mean flops per update, (10) with i_IP = sqrt(Nm) log(1/eps) and measured i_SQP": flops}))
+                parallel[key] = (
+                    _per_update(R, case, N, c, "parallel") if c != "nmpc" else times[key]
+                )
+    wall = all(
+        times[f"{c} {CASES[case]} N={N}"] < times[f"nmpc {CASES[case]} N={N}"]
+        for case in CASES
+        for N in plan.horizons
+        for c in DISTRIBUTED
+    )
+    claims.append(
+        _claim(
+            "distributed_faster_wallclock",
+            "Each distributed implementation takes less time per update than NMPC (Fig. 5, "
+            "wall clock).",
+            wall,
+            {
+                "mean time per update (ms), subproblems in sequence": times,
+                "DMPC/mDMPC/rDMPC slowest subproblem per update (ms), "
+                "the ideal parallel time": parallel,
+            },
+            "Here each subproblem costs about as much Python and QP-call overhead as the whole "
+            "centralized problem, which is small (4N variables) for this engine.",
+        )
+    )
+    fl = all(
+        flops[f"{c} {CASES[case]} N={N}"] < flops[f"nmpc {CASES[case]} N={N}"]
+        for case in CASES
+        for N in plan.horizons
+        for c in DISTRIBUTED
+    )
+    claims.append(
+        _claim(
+            "distributed_faster_flops",
+            "Each distributed implementation needs fewer flops per update than NMPC (Fig. 5, "
+            "flops model (10)).",
+            fl,
+            {
+                "mean flops per update, (10) with i_IP = sqrt(Nm) log(1/eps) and measured "
+                "i_SQP": flops
+            },
+        )
+    )
 
     budget_rows = {}
     for case in CASES:
@@ -327,53 +439,93 @@ def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
                 "fraction of steps within t_max": float(np.mean(t_proc <= budget)),
                 "max t_proc (ms)": float(t_proc.max() * 1e3),
                 "i_SQP,max range": [float(caps.min()), float(caps.max())],
-                "mean position error over the last 10 s (m)": final_error(r)}
-    paper_budget = all(v["fraction of steps within t_max"] == 1.0
-                       for k, v in budget_rows.items() if "t_max=100 ms" in k)
-    claims.append(_claim(
-        "rdmpc_budget", "rDMPC respects its time budget t_max = 0.1 s (Fig. 6).", paper_budget,
-        budget_rows,
-        "With a budget that binds here (the median mDMPC step time) Algorithm 3 lowers "
-        "i_SQP,max by 10 a step from 500; the steps before it reaches the iteration counts "
-        "actually used exceed the budget, see the binding rows."))
+                "mean position error over the last 10 s (m)": final_error(r),
+            }
+    paper_budget = all(
+        v["fraction of steps within t_max"] == 1.0
+        for k, v in budget_rows.items()
+        if "t_max=100 ms" in k
+    )
+    claims.append(
+        _claim(
+            "rdmpc_budget",
+            "rDMPC respects its time budget t_max = 0.1 s (Fig. 6).",
+            paper_budget,
+            budget_rows,
+            "With a budget that binds here (the median mDMPC step time) Algorithm 3 lowers "
+            "i_SQP,max by 10 a step from 500; the steps before it reaches the iteration counts "
+            "actually used exceed the budget, see the binding rows.",
+        )
+    )
 
-    max_thrust = {f"{fig} {case} {label}": float(np.max(np.abs(r.thrusts)))
-                  for (fig, case, label), r in R.items()}
-    claims.append(_claim(
-        "thrust_limits", "Every thruster command stays within +-500 N (Figs 7-8).",
-        max(max_thrust.values()) <= 500.0,
-        {"largest |u_i| over all runs (N)": max(max_thrust.values()),
-         "runs checked": len(max_thrust)}))
+    max_thrust = {
+        f"{fig} {case} {label}": float(np.max(np.abs(r.thrusts)))
+        for (fig, case, label), r in R.items()
+    }
+    claims.append(
+        _claim(
+            "thrust_limits",
+            "Every thruster command stays within +-500 N (Figs 7-8).",
+            max(max_thrust.values()) <= 500.0,
+            {
+                "largest |u_i| over all runs (N)": max(max_thrust.values()),
+                "runs checked": len(max_thrust),
+            },
+        )
+    )
 
-    rob = {f"{c} {CASES[case]}": final_error(R[("fig09-10_robustness", case, c)])
-           for case in CASES for c in ALL}
+    rob = {
+        f"{c} {CASES[case]}": final_error(R[("fig09-10_robustness", case, c)])
+        for case in CASES
+        for c in ALL
+    }
     mpc_ok = all(rob[f"{c} {CASES[case]}"] < CONVERGED_TOL for case in CASES for c in MPC)
-    bsc_visible = all(rob[f"bsc {CASES[case]}"] > max(CONVERGED_TOL, 2 * max(
-        rob[f"{c} {CASES[case]}"] for c in MPC)) for case in CASES)
-    claims.append(_claim(
-        "robustness", "Under 20% model error and the cyclic disturbance all MPC controllers "
-        "converge while BSC keeps a visible error (Figs 9-10).", mpc_ok and bsc_visible,
-        {"mean position error over the last 10 s (m)": rob,
-         "MPC threshold (m)": CONVERGED_TOL,
-         "BSC visible: above the threshold and twice the worst MPC": bsc_visible}))
+    bsc_visible = all(
+        rob[f"bsc {CASES[case]}"]
+        > max(CONVERGED_TOL, 2 * max(rob[f"{c} {CASES[case]}"] for c in MPC))
+        for case in CASES
+    )
+    claims.append(
+        _claim(
+            "robustness",
+            "Under 20% model error and the cyclic disturbance all MPC controllers "
+            "converge while BSC keeps a visible error (Figs 9-10).",
+            mpc_ok and bsc_visible,
+            {
+                "mean position error over the last 10 s (m)": rob,
+                "MPC threshold (m)": CONVERGED_TOL,
+                "BSC visible: above the threshold and twice the worst MPC": bsc_visible,
+            },
+        )
+    )
 
     mism = {CASES[case]: final_error(R[("fig11-12_mismatched", case, "dmpc")]) for case in CASES}
-    claims.append(_claim(
-        "mismatched", "DMPC with mismatched (previous-step) assumed trajectories still tracks (Figs 11-12).",
-        all(v < CONVERGED_TOL for v in mism.values()),
-        {"mean position error over the last 10 s (m)": mism, "threshold (m)": CONVERGED_TOL}))
+    claims.append(
+        _claim(
+            "mismatched",
+            "DMPC with mismatched (previous-step) assumed trajectories still tracks (Figs 11-12).",
+            all(v < CONVERGED_TOL for v in mism.values()),
+            {"mean position error over the last 10 s (m)": mism, "threshold (m)": CONVERGED_TOL},
+        )
+    )
     return claims
 
 
 def write_report(out: Path, claims: list[dict], plan: Plan, quick: bool, elapsed: float) -> None:
     """results/report.md and results/claims.json."""
-    lines = ["# Reproduction of Shen & Shi (2020), Section 5", "",
-             f"Generated by `sqpmpc paper{' --quick' if quick else ''}`: {plan.steps} steps "
-             f"of 0.1 s per run, horizons {list(plan.horizons)} for Fig. 5; runs took "
-             f"{elapsed:.1f} s.", "",
-             f"Convergence: mean position error over the last {FINAL_WINDOW:.0f} s below "
-             f"{CONVERGED_TOL} m. Divergence: above {DIVERGED_TOL} m (or a non-finite state).", "",
-             f"{sum(c['verdict'] == 'CONFIRMED' for c in claims)} of {len(claims)} claims confirmed.", ""]
+    lines = [
+        "# Reproduction of Shen & Shi (2020), Section 5",
+        "",
+        f"Generated by `sqpmpc paper{' --quick' if quick else ''}`: {plan.steps} steps "
+        f"of 0.1 s per run, horizons {list(plan.horizons)} for Fig. 5; runs took "
+        f"{elapsed:.1f} s.",
+        "",
+        f"Convergence: mean position error over the last {FINAL_WINDOW:.0f} s below "
+        f"{CONVERGED_TOL} m. Divergence: above {DIVERGED_TOL} m (or a non-finite state).",
+        "",
+        f"{sum(c['verdict'] == 'CONFIRMED' for c in claims)} of {len(claims)} claims confirmed.",
+        "",
+    ]
     for c in claims:
         lines += [f"## {c['id']}: {c['verdict']}", "", f"Paper: {c['paper']}", ""]
         lines += ["```json", json.dumps(c["numbers"], indent=2, default=float), "```", ""]

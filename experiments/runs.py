@@ -54,7 +54,8 @@ class RunConfig:
         positive_float(self.disturbance_scale, "disturbance scale", allow_zero=True)
         if not (np.isfinite(self.plant_error) and self.plant_error > -1):
             raise InvalidParameterError(
-                f"plant error must be a fraction greater than -1 (0.2 for 20%), got {self.plant_error!r}")
+                "plant error must be a fraction greater than -1 (0.2 for 20%), "
+                f"got {self.plant_error!r}")
         as_array(self.initial_state, "initial state", (6,))
         make_backend(self.backend)  # unknown names fail here, before any run
         trajectory_by_name(self.trajectory)

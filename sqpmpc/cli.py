@@ -59,7 +59,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="sine (Case I), eight (Case II), circle or spline (default: %(default)s)")
     p.add_argument("--controller", default=d.controller, choices=CONTROLLERS)
     p.add_argument("--steps", type=int, default=d.steps, help="closed-loop steps (default: 300)")
-    p.add_argument("--horizon", type=int, default=d.horizon, help="prediction horizon N (default: 5)")
+    p.add_argument("--horizon", type=int, default=d.horizon,
+                   help="prediction horizon N (default: 5)")
     p.add_argument("--plant-error", type=float, default=d.plant_error,
                    help="hydrodynamic error of the plant, a fraction (0.2 = 20%%)")
     p.add_argument("--disturbance", default=d.disturbance, choices=DISTURBANCES)
@@ -77,7 +78,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
     p.add_argument("--dt", type=float, default=d.dt, help="sampling period delta (s, default: 0.1)")
     p.add_argument("--formulation", default=d.formulation, choices=("condensed", "sparse", "auto"),
-                   help="QP of each SQP iteration (default: auto, sparse for N >= 12 with 4 inputs)")
+                   help="QP of each SQP iteration (default: auto, sparse for N >= 12 "
+                        "with 4 inputs)")
 
 
 def _simulate(args) -> int:

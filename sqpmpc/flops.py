@@ -17,7 +17,8 @@ def a_priori_ip_iterations(n_decision: int, eps: float) -> float:
     return math.sqrt(n_decision) * math.log(1.0 / eps)
 
 
-def sqp_flops(n_decision: int, qp_iterations: Sequence[int | None], eps: float) -> tuple[float, float]:
+def sqp_flops(n_decision: int, qp_iterations: Sequence[int | None],
+              eps: float) -> tuple[float, float]:
     """Flops of (10) for one SQP solve: ``(measured, a_priori)``.
 
     *measured* sums (9) over the SQP iterations with each QP's own iteration count in

@@ -49,7 +49,8 @@ class OCP:
     def __post_init__(self) -> None:
         if not isinstance(self.dynamics, DiscreteDynamics):
             raise InvalidParameterError(
-                f"dynamics must provide nx, nu, n_params, rollout and linearize, got {self.dynamics!r}"
+                "dynamics must provide nx, nu, n_params, rollout and linearize, "
+                f"got {self.dynamics!r}"
             )
         N = positive_int(self.horizon, "horizon N")
         nx, nu = self.dynamics.nx, self.dynamics.nu
@@ -61,7 +62,8 @@ class OCP:
         if np.any(lb > ub):
             k, i = np.argwhere(lb > ub)[0]
             raise InvalidParameterError(
-                f"lb must not exceed ub; at stage {k}, input {i}: lb = {lb[k, i]} > ub = {ub[k, i]}; "
+                f"lb must not exceed ub; at stage {k}, input {i}: "
+                f"lb = {lb[k, i]} > ub = {ub[k, i]}; "
                 "swap the two bounds"
             )
         n_general = positive_int(self.n_general, "n_general", minimum=0)
@@ -117,6 +119,7 @@ class OCP:
             G = as_array(G, "G", (self.n_general, N * nu))
             g = as_array(g, "g", (self.n_general,))
         elif G is not None or g is not None:
-            raise DimensionError("this OCP has n_general = 0: build it with n_general > 0 to pass G, g")
+            raise DimensionError("this OCP has n_general = 0: build it with n_general > 0 "
+                                 "to pass G, g")
         return (np.ascontiguousarray(x0), np.ascontiguousarray(x_ref),
                 np.ascontiguousarray(u_ref), np.ascontiguousarray(params), G, g)

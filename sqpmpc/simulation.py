@@ -76,7 +76,8 @@ class SimulationResult:
     qp_iter: np.ndarray  #: (K,)
     status: list[str]  #: (K,) ok, relaxed or fallback:<reason>
     stats: list[StepStats] = field(repr=False)
-    meta: dict = field(default_factory=dict)  #: controller, trajectory, horizon, ... for summary.json
+    #: controller, trajectory, horizon, ... for summary.json
+    meta: dict = field(default_factory=dict)
     interrupted: bool = False  #: the run stopped early (non-finite state or KeyboardInterrupt)
     stop_reason: str = ""  #: "", "non_finite_state" or "keyboard_interrupt"
 
@@ -117,7 +118,8 @@ class SimulationResult:
             "final_position_error": float(err[-1]) if finite else math.inf,
             "mean_position_error_last_10s": last,
             "max_abs_thrust": float(np.max(np.abs(self.thrusts))) if self.steps else 0.0,
-            "max_abs_force": [float(v) for v in np.max(np.abs(self.tau), axis=0)] if self.steps else [],
+            "max_abs_force": ([float(v) for v in np.max(np.abs(self.tau), axis=0)]
+                              if self.steps else []),
             "solve_ms": {"mean": float(np.mean(ms)), "median": float(np.median(ms)),
                          "p95": float(np.percentile(ms, 95)), "max": float(np.max(ms))},
             "sqp_iter_total": int(np.sum(self.sqp_iter)),

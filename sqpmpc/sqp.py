@@ -60,7 +60,8 @@ class SQPSettings:
 
     max_iter: int = 50  #: i_SQP,max, the exact cap on SQP iterations (QP solves)
     kkt_tol: float = 1e-6  #: stationarity tolerance, relative to max(1, cost)
-    step_tol: float = 1e-4  #: minimal step, in units of each input's half bound range (0.05 N of 500)
+    #: minimal step, in units of each input's half bound range (0.05 N of 500)
+    step_tol: float = 1e-4
     armijo: float = 1e-4  #: sufficient-decrease constant of the line search
     backtrack: float = 0.5  #: step-length reduction factor
     min_alpha: float = 1e-8  #: smallest step length tried
@@ -240,7 +241,8 @@ class SQPSolver:
             kkt = float(np.abs(residual).max())
             step = float(np.abs(dz).max())
             if feasible and kkt <= s.kkt_tol * max(1.0, abs(J)):
-                status, message = SQPStatus.CONVERGED, f"KKT residual {kkt:.2e} after {iteration} QPs"
+                status = SQPStatus.CONVERGED
+                message = f"KKT residual {kkt:.2e} after {iteration} QPs"
                 break
             if feasible and step <= s.step_tol:
                 status, message = SQPStatus.MINIMAL_STEP, f"step {step:.2e} after {iteration} QPs"
@@ -268,7 +270,8 @@ class SQPSolver:
             t_ls += time.perf_counter() - t0
             if not accepted:
                 status = SQPStatus.LINE_SEARCH_FAILED
-                message = f"no sufficient decrease along QP direction {iteration} (slope {slope:.2e})"
+                message = (f"no sufficient decrease along QP direction {iteration} "
+                           f"(slope {slope:.2e})")
                 break
             U, feasible = U_try, True
             stalled = alpha < 1.0 and J - J_try <= DECREASE_RTOL * max(1.0, abs(J))

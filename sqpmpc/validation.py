@@ -16,7 +16,9 @@ def as_array(value, name: str, shape: tuple[int | None, ...], *, finite: bool = 
     except (TypeError, ValueError) as exc:
         raise DimensionError(f"{name} must be numeric with shape {_fmt(shape)}, got {value!r}; "
                              "pass numbers, not strings or objects") from exc
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
+    mismatch = arr.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True))
+    if mismatch:
         raise DimensionError(f"{name} must have shape {_fmt(shape)}, got {arr.shape}; "
                              f"pass an array of shape {_fmt(shape)}")
     if finite and not np.all(np.isfinite(arr)):

@@ -29,8 +29,11 @@ class LinearDynamics:
 
     def linearize(self, x0, U, params):
         N = U.shape[0]
-        return (self.rollout(x0, U, params), np.repeat(self.A[None], N, axis=0),
-                np.repeat(self.B[None], N, axis=0))
+        return (
+            self.rollout(x0, U, params),
+            np.repeat(self.A[None], N, axis=0),
+            np.repeat(self.B[None], N, axis=0),
+        )
 
 
 def falcon_instance(trajectory="sine", horizon=5, t=0.0, x0=X0_PAPER):

@@ -18,8 +18,9 @@ def test_vdot_is_the_time_derivative_of_v_along_the_model(law):
     rng = np.random.default_rng(0)
     for _ in range(10):
         t = rng.uniform(0, 20)
-        x = np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-0.5, 0.5, 1),
-                            rng.uniform(-0.5, 0.5, 3)])
+        x = np.concatenate(
+            [rng.uniform(-1, 1, 2), rng.uniform(-0.5, 0.5, 1), rng.uniform(-0.5, 0.5, 3)]
+        )
         x[:2] += law.reference.states(np.array([t]))[0, :2]
         tau = rng.uniform(-200, 200, 3)
         h = 1e-6
@@ -40,22 +41,24 @@ def test_vdot_under_h_is_negative_definite_form(law):
 def test_law_vanishes_to_reference_thrust_on_the_reference(law):
     t = 5.0
     x_d = law.reference.states(np.array([t]))[0]
-    np.testing.assert_allclose(law.law(t, x_d), law.reference.forces(np.array([t]))[0],
-                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(
+        law.law(t, x_d), law.reference.forces(np.array([t]))[0], rtol=1e-9, atol=1e-9
+    )
     assert law.value(t, x_d) == pytest.approx(0.0, abs=1e-20)
 
 
 @pytest.mark.parametrize("trajectory", ["sine", "eight"])
 def test_v_decreases_along_the_bsc_closed_loop(trajectory):
     result = run(RunConfig(controller="bsc", trajectory=trajectory, steps=300))
-    law = Backstepping(FalconReference(
-        Sinusoid() if trajectory == "sine" else Lissajous(), FALCON, duration=40.0))
+    law = Backstepping(
+        FalconReference(Sinusoid() if trajectory == "sine" else Lissajous(), FALCON, duration=40.0)
+    )
     V = np.array([law.value(t, x) for t, x in zip(result.t, result.x, strict=True)])
     # Theorem: Vdot < 0 in continuous time. Sampled with Euler at delta = 0.1 s, V falls
     # at every step until it reaches a floor of about 0.1-0.2 set by the discretization
     # (seen: the first rise at V = 0.085 on Case I, 0.17 on Case II), and stays there.
     first_rise = int(np.argmax(np.diff(V) > 0))
-    assert np.all(np.diff(V[:first_rise + 1]) < 0)
+    assert np.all(np.diff(V[: first_rise + 1]) < 0)
     assert V[first_rise] < 2e-3 * V[0]
     assert np.max(V[150:]) < 2e-3 * V[0]
     assert np.max(np.abs(result.thrusts)) <= 500.0

@@ -37,8 +37,9 @@ def test_every_item_is_written_with_the_machine_header(report):
 
 def test_sparse_and_condensed_track_alike_and_crossover_is_reported(report):
     scaling = report[1]["horizon_scaling"]
-    for dense, banded in zip(scaling["nmpc condensed"]["rows"], scaling["nmpc sparse"]["rows"],
-                             strict=True):
+    for dense, banded in zip(
+        scaling["nmpc condensed"]["rows"], scaling["nmpc sparse"]["rows"], strict=True
+    ):
         assert banded["N"] == dense["N"]
         assert banded["position_rmse"] == pytest.approx(dense["position_rmse"], abs=1e-4)
         assert banded["decision_variables_per_qp"] == 10 * dense["N"]

@@ -12,9 +12,27 @@ from sqpmpc.simulation import TRAJECTORY_COLUMNS
 
 def test_simulate_writes_the_result_contract(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["simulate", "--controller", "bsc", "--trajectory", "eight", "--steps", "40",
-                 "--plant-error", "0.2", "--disturbance", "paper", "--out", str(out),
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--controller",
+                "bsc",
+                "--trajectory",
+                "eight",
+                "--steps",
+                "40",
+                "--plant-error",
+                "0.2",
+                "--disturbance",
+                "paper",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     lines = (out / "trajectory.csv").read_text().splitlines()
     assert lines[0] == ",".join(TRAJECTORY_COLUMNS)
     rows = list(csv.reader(lines[1:]))
@@ -22,16 +40,32 @@ def test_simulate_writes_the_result_contract(tmp_path, capsys):
     assert all(cell == "" for cell in rows[-1][10:])  # the final state carries no command
     assert float(rows[1][0]) == pytest.approx(0.1)
     summary = json.loads((out / "summary.json").read_text())
-    for key in ("controller", "trajectory", "horizon", "steps", "dt", "plant_error", "disturbance",
-                "initial_state", "position_rmse", "final_position_error",
-                "mean_position_error_last_10s", "max_abs_thrust", "solve_ms", "sqp_iter_total",
-                "qp_iter_total", "diverged", "version"):
+    for key in (
+        "controller",
+        "trajectory",
+        "horizon",
+        "steps",
+        "dt",
+        "plant_error",
+        "disturbance",
+        "initial_state",
+        "position_rmse",
+        "final_position_error",
+        "mean_position_error_last_10s",
+        "max_abs_thrust",
+        "solve_ms",
+        "sqp_iter_total",
+        "qp_iter_total",
+        "diverged",
+        "version",
+    ):
         assert key in summary
     assert summary["horizon"] is None and summary["plant_error"] == 0.2
     assert set(summary["solve_ms"]) == {"mean", "median", "p95", "max"}
     assert (out / "path.png").stat().st_size > 0 and (out / "thrusts.png").exists()
     # Row k holds the command applied on [t, t + delta): the recorded thrusts give the tau column.
     from models.falcon import B
+
     thr = np.array([[float(c) for c in r[13:17]] for r in rows[:-1]])
     tau = np.array([[float(c) for c in r[10:13]] for r in rows[:-1]])
     np.testing.assert_allclose(thr @ B.T, tau, rtol=1e-12, atol=1e-9)
@@ -39,8 +73,25 @@ def test_simulate_writes_the_result_contract(tmp_path, capsys):
 
 def test_simulate_mpc_records_iterations(tmp_path):
     out = tmp_path / "m"
-    assert main(["simulate", "--controller", "mdmpc", "--trajectory", "sine", "--steps", "20",
-                 "--horizon", "3", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--controller",
+                "mdmpc",
+                "--trajectory",
+                "sine",
+                "--steps",
+                "20",
+                "--horizon",
+                "3",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["horizon"] == 3 and summary["sqp_iter_total"] > 0
     assert set(summary["subproblems"]) == {"surge", "sway", "yaw"}
@@ -48,8 +99,23 @@ def test_simulate_mpc_records_iterations(tmp_path):
 
 
 def test_solve_prints_json(capsys):
-    assert main(["solve", "--trajectory", "sine", "--time", "1.0", "--state", "0.5,0,0,0,0,0",
-                 "--horizon", "5", "--json"]) == 0
+    assert (
+        main(
+            [
+                "solve",
+                "--trajectory",
+                "sine",
+                "--time",
+                "1.0",
+                "--state",
+                "0.5,0,0,0,0,0",
+                "--horizon",
+                "5",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "converged"
     assert np.array(out["U"]).shape == (5, 4) and np.array(out["X"]).shape == (6, 6)
@@ -58,17 +124,23 @@ def test_solve_prints_json(capsys):
     assert len(out["qp_iter"]) == out["sqp_iter"]
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["simulate", "--controller", "nope", "--out", "x"], "invalid choice"),
-    (["simulate", "--trajectory", "nope", "--out", "x"], "unknown trajectory 'nope'"),
-    (["simulate", "--initial-state", "1,2,3", "--out", "x"], "6 finite comma-separated"),
-    (["simulate", "--initial-state", "1,2,3,4,5,nan", "--out", "x"], "6 finite"),
-    (["simulate", "--steps", "0", "--out", "x"], "steps must be an integer >= 1"),
-    (["simulate", "--controller", "nmpc", "--horizon", "0", "--out", "x"], "horizon"),
-    (["simulate", "--controller", "nmpc", "--backend", "nosuch", "--out", "x"], "not installed"),
-    (["simulate", "--plant-error", "-3", "--out", "x"], "greater than -1"),
-    (["solve", "--horizon", "-1"], "horizon"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["simulate", "--controller", "nope", "--out", "x"], "invalid choice"),
+        (["simulate", "--trajectory", "nope", "--out", "x"], "unknown trajectory 'nope'"),
+        (["simulate", "--initial-state", "1,2,3", "--out", "x"], "6 finite comma-separated"),
+        (["simulate", "--initial-state", "1,2,3,4,5,nan", "--out", "x"], "6 finite"),
+        (["simulate", "--steps", "0", "--out", "x"], "steps must be an integer >= 1"),
+        (["simulate", "--controller", "nmpc", "--horizon", "0", "--out", "x"], "horizon"),
+        (
+            ["simulate", "--controller", "nmpc", "--backend", "nosuch", "--out", "x"],
+            "not installed",
+        ),
+        (["simulate", "--plant-error", "-3", "--out", "x"], "greater than -1"),
+        (["solve", "--horizon", "-1"], "horizon"),
+    ],
+)
 def test_bad_input_is_one_line_on_stderr_with_status_2(argv, match, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         raise SystemExit(main(argv))

@@ -14,8 +14,11 @@ from sqpmpc.simulation import CONVERGED_TOL
 @pytest.fixture(scope="module")
 def runs():
     """All four MPC controllers on both cases, N = 5, the paper's settings."""
-    return {(c, tr): run(RunConfig(controller=c, trajectory=tr))
-            for c in ("nmpc", "dmpc", "mdmpc", "rdmpc") for tr in ("sine", "eight")}
+    return {
+        (c, tr): run(RunConfig(controller=c, trajectory=tr))
+        for c in ("nmpc", "dmpc", "mdmpc", "rdmpc")
+        for tr in ("sine", "eight")
+    }
 
 
 def test_every_controller_converges_with_horizon_five(runs):
@@ -90,8 +93,18 @@ def test_rdmpc_lowers_and_raises_the_iteration_cap():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     clock = FakeClock()
-    ctrl = RDMPC(vehicle, reference, Backstepping(reference), horizon=5, t_max=0.1, i_max=500,
-                 alpha=0.5, delta_i1=10, delta_i2=10, clock=clock)
+    ctrl = RDMPC(
+        vehicle,
+        reference,
+        Backstepping(reference),
+        horizon=5,
+        t_max=0.1,
+        i_max=500,
+        alpha=0.5,
+        delta_i1=10,
+        delta_i2=10,
+        clock=clock,
+    )
     x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
     clock.cost = 0.2  # over budget: down by Delta i_1 per step
     caps = [ctrl.command(0.1 * k, x).stats.extra["i_sqp_max"] for k in range(3)]
@@ -107,8 +120,15 @@ def test_rdmpc_lowers_and_raises_the_iteration_cap():
 def test_rdmpc_cap_never_drops_below_one_and_horizon_adapts():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    ctrl = RDMPC(vehicle, reference, Backstepping(reference), horizon=5, i_max=15,
-                 adapt_horizon=True, min_horizon=3)
+    ctrl = RDMPC(
+        vehicle,
+        reference,
+        Backstepping(reference),
+        horizon=5,
+        i_max=15,
+        adapt_horizon=True,
+        min_horizon=3,
+    )
     for _ in range(5):
         ctrl.adapt(1.0)
     assert ctrl.i_max == 1 and ctrl.current_horizon == 3

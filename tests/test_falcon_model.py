@@ -22,8 +22,9 @@ finite = st.floats(-2.0, 2.0, allow_nan=False)
 # Velocities near zero, where u|u| has its kink, but not within the FD step of it.
 near_zero = st.one_of(st.floats(1e-4, 1e-2), st.floats(-1e-2, -1e-4))
 velocity = st.one_of(finite, near_zero)
-state = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi),
-                  velocity, velocity, velocity).map(np.array)
+state = st.tuples(
+    st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi), velocity, velocity, velocity
+).map(np.array)
 force = st.tuples(*[st.floats(-400, 400)] * 3).map(np.array)
 
 
@@ -62,14 +63,16 @@ def test_first_step_matches_hand_computation():
     tau = np.array([100.0, -50.0, 10.0])
     Mu, Mv, Mr = 283.6, 593.2, 29.0
     u, v, r, psi = 0.2, -0.1, 0.05, 0.3
-    expected = x + 0.1 * np.array([
-        u * np.cos(psi) - v * np.sin(psi),
-        u * np.sin(psi) + v * np.cos(psi),
-        r,
-        (Mv * v * r - 26.9 * u - 241.3 * u * abs(u) + 100.0) / Mu,
-        (-Mu * u * r - 35.8 * v - 503.8 * v * abs(v) - 50.0) / Mv,
-        ((Mu - Mv) * u * v - 3.5 * r - 76.9 * r * abs(r) + 10.0) / Mr,
-    ])
+    expected = x + 0.1 * np.array(
+        [
+            u * np.cos(psi) - v * np.sin(psi),
+            u * np.sin(psi) + v * np.cos(psi),
+            r,
+            (Mv * v * r - 26.9 * u - 241.3 * u * abs(u) + 100.0) / Mu,
+            (-Mu * u * r - 35.8 * v - 503.8 * v * abs(v) - 50.0) / Mv,
+            ((Mu - Mv) * u * v - 3.5 * r - 76.9 * r * abs(r) + 10.0) / Mr,
+        ]
+    )
     np.testing.assert_allclose(step(x, tau), expected, rtol=1e-14, atol=1e-15)
 
 
@@ -79,13 +82,17 @@ def _fd_jacobians(x, tau, theta, method, h=1e-6):
     for j in range(6):
         e = np.zeros(6)
         e[j] = h
-        A[:, j] = (kernels.step(x + e, tau, theta, 0.1, method)
-                   - kernels.step(x - e, tau, theta, 0.1, method)) / (2 * h)
+        A[:, j] = (
+            kernels.step(x + e, tau, theta, 0.1, method)
+            - kernels.step(x - e, tau, theta, 0.1, method)
+        ) / (2 * h)
     for j in range(3):
         e = np.zeros(3)
         e[j] = h * 100
-        Bt[:, j] = (kernels.step(x, tau + e, theta, 0.1, method)
-                    - kernels.step(x, tau - e, theta, 0.1, method)) / (200 * h)
+        Bt[:, j] = (
+            kernels.step(x, tau + e, theta, 0.1, method)
+            - kernels.step(x, tau - e, theta, 0.1, method)
+        ) / (200 * h)
     return A, Bt
 
 

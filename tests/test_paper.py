@@ -1,4 +1,4 @@
-"""`sqpmpc paper --quick`: every claim is reported, each verdict from the run's own data (issue 5)."""
+"""`sqpmpc paper --quick`: every claim is reported, each verdict from the runs (issue 5)."""
 
 import json
 
@@ -6,9 +6,18 @@ import pytest
 
 from sqpmpc.cli import main
 
-CLAIMS = {"converge_N5", "mpc_faster", "lost_stability_diverge",
-          "lost_stability_modified_converge", "distributed_faster_wallclock",
-          "distributed_faster_flops", "rdmpc_budget", "thrust_limits", "robustness", "mismatched"}
+CLAIMS = {
+    "converge_N5",
+    "mpc_faster",
+    "lost_stability_diverge",
+    "lost_stability_modified_converge",
+    "distributed_faster_wallclock",
+    "distributed_faster_flops",
+    "rdmpc_budget",
+    "thrust_limits",
+    "robustness",
+    "mismatched",
+}
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +47,12 @@ def test_verdicts_follow_from_the_written_runs(quick):
     assert len(errors) == 10
     expected = all(v < 0.05 for v in errors.values())
     assert (claims["converge_N5"]["verdict"] == "CONFIRMED") == expected
-    largest = max(json.loads(p.read_text())["max_abs_thrust"] for p in quick.glob("*/*/*/summary.json"))
-    assert claims["thrust_limits"]["numbers"]["largest |u_i| over all runs (N)"] == pytest.approx(largest)
+    largest = max(
+        json.loads(p.read_text())["max_abs_thrust"] for p in quick.glob("*/*/*/summary.json")
+    )
+    assert claims["thrust_limits"]["numbers"]["largest |u_i| over all runs (N)"] == pytest.approx(
+        largest
+    )
     assert (claims["thrust_limits"]["verdict"] == "CONFIRMED") == (largest <= 500.0)
 
 

@@ -7,8 +7,13 @@ from models.falcon import FALCON, FalconReference, continuous, rotation
 from models.trajectories import Circle, ClosedSpline, Lissajous, Sinusoid
 from sqpmpc.errors import TrajectoryError
 
-TRAJECTORIES = [Sinusoid(), Lissajous(), Circle(), Circle(radius=1.5, rate=-0.3),
-                ClosedSpline([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1]])]
+TRAJECTORIES = [
+    Sinusoid(),
+    Lissajous(),
+    Circle(),
+    Circle(radius=1.5, rate=-0.3),
+    ClosedSpline([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1]]),
+]
 T = np.linspace(0.0, 40.0, 801)
 
 

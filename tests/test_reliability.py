@@ -1,4 +1,4 @@
-"""Faults in the closed loop give safe commands, never NaN or a thrust beyond its limit (issue 7)."""
+"""Faults in the closed loop give safe commands, never NaN or excess thrust (issue 7)."""
 
 import numpy as np
 import pytest
@@ -38,8 +38,14 @@ class FaultyBackend:
 
 def _loop(controller, trajectory="eight", steps=80):
     reference = controller.reference
-    return simulate(lambda x, tau: step(x, tau), controller, reference,
-                    np.array([0.5, 0, 0, 0, 0, 0.0]), steps, 0.1)
+    return simulate(
+        lambda x, tau: step(x, tau),
+        controller,
+        reference,
+        np.array([0.5, 0, 0, 0, 0, 0.0]),
+        steps,
+        0.1,
+    )
 
 
 @pytest.mark.parametrize("mode", ["raise", "fail", "garbage"])
@@ -49,8 +55,11 @@ def test_faulty_backend_gives_valid_commands_and_counts_faults(mode, kind):
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
     law = Backstepping(reference)
     backend = FaultyBackend(mode)
-    ctrl = (NMPC(vehicle, reference, 5, backend, safe_law=law) if kind == "nmpc"
-            else MDMPC(vehicle, reference, law, 5, backend))
+    ctrl = (
+        NMPC(vehicle, reference, 5, backend, safe_law=law)
+        if kind == "nmpc"
+        else MDMPC(vehicle, reference, law, 5, backend)
+    )
     result = _loop(ctrl)
     assert backend.faults > 0
     assert np.all(np.isfinite(result.thrusts)) and np.max(np.abs(result.thrusts)) <= 500.0
@@ -62,17 +71,29 @@ def test_faulty_backend_gives_valid_commands_and_counts_faults(mode, kind):
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(controller=st.sampled_from(["bsc", "nmpc", "dmpc", "mdmpc", "rdmpc"]),
-       trajectory=st.sampled_from(["sine", "eight"]),
-       pos=st.tuples(st.floats(-10, 10), st.floats(-10, 10)),
-       psi=st.floats(-np.pi, np.pi),
-       vel=st.tuples(*[st.floats(-2, 2)] * 3),
-       error=st.floats(0.0, 0.5), scale=st.floats(0.0, 3.0), horizon=st.integers(1, 20))
-def test_fuzz_closed_loop_never_emits_nan_or_excess_thrust(controller, trajectory, pos, psi, vel,
-                                                          error, scale, horizon):
-    config = RunConfig(controller=controller, trajectory=trajectory, steps=15, horizon=horizon,
-                       plant_error=error, disturbance="paper", disturbance_scale=scale,
-                       initial_state=(*pos, psi, *vel))
+@given(
+    controller=st.sampled_from(["bsc", "nmpc", "dmpc", "mdmpc", "rdmpc"]),
+    trajectory=st.sampled_from(["sine", "eight"]),
+    pos=st.tuples(st.floats(-10, 10), st.floats(-10, 10)),
+    psi=st.floats(-np.pi, np.pi),
+    vel=st.tuples(*[st.floats(-2, 2)] * 3),
+    error=st.floats(0.0, 0.5),
+    scale=st.floats(0.0, 3.0),
+    horizon=st.integers(1, 20),
+)
+def test_fuzz_closed_loop_never_emits_nan_or_excess_thrust(
+    controller, trajectory, pos, psi, vel, error, scale, horizon
+):
+    config = RunConfig(
+        controller=controller,
+        trajectory=trajectory,
+        steps=15,
+        horizon=horizon,
+        plant_error=error,
+        disturbance="paper",
+        disturbance_scale=scale,
+        initial_state=(*pos, psi, *vel),
+    )
     result = run(config)
     assert np.all(np.isfinite(result.thrusts))
     assert np.max(np.abs(result.thrusts)) <= 500.0
@@ -110,8 +131,9 @@ def test_an_overrun_time_budget_applies_the_safe_command_and_is_counted():
     law = Backstepping(reference)
     slow = SlowBackend(cost=0.02)  # six QPs exceed t_max = 0.1 s, three (i_SQP,max = 1) do not
     ctrl = RDMPC(vehicle, reference, law, 5, slow, t_max=0.1, delta_i1=200, clock=slow.clock)
-    result = simulate(lambda x, tau: step(x, tau), ctrl, reference,
-                      np.array([0.5, 0, 0, 0, 0, 0.0]), 60, 0.1)
+    result = simulate(
+        lambda x, tau: step(x, tau), ctrl, reference, np.array([0.5, 0, 0, 0, 0, 0.0]), 60, 0.1
+    )
     late = [s for s in result.stats if s.extra["t_proc_ms"] > 100.0]
     assert late and all(s.status == "fallback:time_budget" for s in late)
     assert result.summary()["fallbacks"]["time_budget"] == len(late)
@@ -137,7 +159,9 @@ def test_a_late_step_applies_what_was_ready_on_time():
     if c @ ready[0] <= c @ h:  # still feasible: it is what gets applied
         np.testing.assert_allclose(cmd.tau, ready[0], atol=1e-9)
     else:
-        np.testing.assert_allclose(cmd.thrusts, np.clip(vehicle.allocate(law.law(0.1, x)), -500, 500))
+        np.testing.assert_allclose(
+            cmd.thrusts, np.clip(vehicle.allocate(law.law(0.1, x)), -500, 500)
+        )
 
 
 class NaNModel:

@@ -40,8 +40,10 @@ def test_condensed_gradient_matches_finite_differences():
     for i in range(16):
         E = np.zeros(16)
         E[i] = h
-        fd[i] = (_falcon_cost(ocp, x0, x_ref, U + E.reshape(4, 4))
-                 - _falcon_cost(ocp, x0, x_ref, U - E.reshape(4, 4))) / (2 * h)
+        fd[i] = (
+            _falcon_cost(ocp, x0, x_ref, U + E.reshape(4, 4))
+            - _falcon_cost(ocp, x0, x_ref, U - E.reshape(4, 4))
+        ) / (2 * h)
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-8 * np.abs(g).max())
     # Gauss-Newton Hessian = 2 (S^T W S + R) with S = dX/dU by differences of the rollout.
     S = np.empty((5 * 6, 16))
@@ -53,7 +55,7 @@ def test_condensed_gradient_matches_finite_differences():
         S[:, i] = ((Xp - Xm) / (2 * h)).ravel()
     W = np.zeros((30, 30))
     for k in range(5):
-        W[6 * k:6 * k + 6, 6 * k:6 * k + 6] = ocp.stage_weights[k]
+        W[6 * k : 6 * k + 6, 6 * k : 6 * k + 6] = ocp.stage_weights[k]
     H_fd = 2 * (S.T @ W @ S + np.kron(np.eye(4), ocp.R))
     np.testing.assert_allclose(H, H_fd, rtol=1e-5, atol=1e-9 * np.abs(H).max())
 
@@ -68,7 +70,9 @@ def test_condensed_hessian_is_the_exact_hessian_of_an_lq_problem():
 
     def J(u):
         Uu = u.reshape(6, 1)
-        return cost(dyn.rollout(x0, Uu, None), Uu, x_ref, np.zeros_like(Uu), ocp.stage_weights, ocp.R)
+        return cost(
+            dyn.rollout(x0, Uu, None), Uu, x_ref, np.zeros_like(Uu), ocp.stage_weights, ocp.R
+        )
 
     h = 1e-4
     H_fd = np.empty((6, 6))
@@ -76,7 +80,9 @@ def test_condensed_hessian_is_the_exact_hessian_of_an_lq_problem():
         for j in range(6):
             ei, ej = np.eye(6)[i] * h, np.eye(6)[j] * h
             u = U.ravel()
-            H_fd[i, j] = (J(u + ei + ej) - J(u + ei - ej) - J(u - ei + ej) + J(u - ei - ej)) / (4 * h * h)
+            H_fd[i, j] = (J(u + ei + ej) - J(u + ei - ej) - J(u - ei + ej) + J(u - ei - ej)) / (
+                4 * h * h
+            )
     np.testing.assert_allclose(H, H_fd, rtol=1e-5)
 
 
@@ -94,18 +100,20 @@ def test_lq_problem_is_solved_in_one_iteration_to_the_normal_equations():
     c[:2] = x
     for k in range(N):
         x = dyn.A @ x
-        c[2 * (k + 1):2 * (k + 2)] = x
+        c[2 * (k + 1) : 2 * (k + 2)] = x
         for j in range(k + 1):
-            S[2 * (k + 1):2 * (k + 2), j] = (np.linalg.matrix_power(dyn.A, k - j) @ dyn.B)[:, 0]
+            S[2 * (k + 1) : 2 * (k + 2), j] = (np.linalg.matrix_power(dyn.A, k - j) @ dyn.B)[:, 0]
     W = np.zeros(((N + 1) * 2,) * 2)
     for k in range(N + 1):
-        W[2 * k:2 * k + 2, 2 * k:2 * k + 2] = ocp.stage_weights[k]
+        W[2 * k : 2 * k + 2, 2 * k : 2 * k + 2] = ocp.stage_weights[k]
     U_star = np.linalg.solve(S.T @ W @ S + 0.5 * np.eye(N), S.T @ W @ (x_ref.ravel() - c))
     np.testing.assert_allclose(result.U.ravel(), U_star, rtol=1e-6, atol=1e-7)
     # One QP gives the solution; the second only confirms stationarity.
     assert result.status.converged
     assert result.sqp_iterations <= 2
-    first = solve(ocp, x0, x_ref, backend=accurate_osqp(), settings=SQPSettings(max_iter=1, warn=False))
+    first = solve(
+        ocp, x0, x_ref, backend=accurate_osqp(), settings=SQPSettings(max_iter=1, warn=False)
+    )
     np.testing.assert_allclose(first.U.ravel(), U_star, rtol=1e-6, atol=1e-7)
 
 
@@ -120,8 +128,14 @@ def _slsqp(ocp, x0, x_ref, U0):
         J, g, _ = condense(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
         return J, g * s
 
-    res = minimize(f, U0.ravel() / s, jac=True, method="SLSQP", bounds=[(-1, 1)] * (4 * N),
-                   options={"ftol": 1e-14, "maxiter": 2000})
+    res = minimize(
+        f,
+        U0.ravel() / s,
+        jac=True,
+        method="SLSQP",
+        bounds=[(-1, 1)] * (4 * N),
+        options={"ftol": 1e-14, "maxiter": 2000},
+    )
     return res.fun
 
 
@@ -136,14 +150,20 @@ def test_cost_matches_an_independent_nlp_solver(horizon, case, formulation):
         ocp, _, _ = falcon_instance(trajectory, horizon, t)
         from models.falcon import FALCON, FalconReference
         from models.trajectories import trajectory_by_name
+
         ref = FalconReference(trajectory_by_name(trajectory), FALCON)
         x_d = ref.states(np.array([t]))[0]
-        spread = [0.05, 0.05, 0.05, 0.05, 0.02, 0.02] if case == "near" else [1.5, 1.5, 1.0, 0.5, 0.3, 0.3]
+        spread = (
+            [0.05, 0.05, 0.05, 0.05, 0.02, 0.02]
+            if case == "near"
+            else [1.5, 1.5, 1.0, 0.5, 0.3, 0.3]
+        )
         x0 = x_d + rng.uniform(-1, 1, 6) * spread
         x_ref = ref.states(t + np.arange(horizon + 1) * 0.1, x0)
         U0 = np.zeros((horizon, 4))
-        ours = solve(ocp, x0, x_ref, U0=U0, backend=accurate_osqp(), settings=TIGHT,
-                     formulation=formulation)
+        ours = solve(
+            ocp, x0, x_ref, U0=U0, backend=accurate_osqp(), settings=TIGHT, formulation=formulation
+        )
         theirs = _slsqp(ocp, x0, x_ref, U0)
         assert ours.status.converged
         assert ours.cost <= theirs * (1 + 1e-6) + 1e-9
@@ -151,8 +171,9 @@ def test_cost_matches_an_independent_nlp_solver(horizon, case, formulation):
             assert np.max(np.abs(ours.U)) == pytest.approx(500.0)
 
 
-@pytest.mark.parametrize("backend", ["clarabel", "proxqp", "daqp", "piqp", "quadprog", "highs",
-                                     "qpsolvers:osqp"])
+@pytest.mark.parametrize(
+    "backend", ["clarabel", "proxqp", "daqp", "piqp", "quadprog", "highs", "qpsolvers:osqp"]
+)
 def test_backends_agree_with_native_osqp(backend):
     if backend not in available_backends():
         pytest.skip(f"{backend} not installed")
@@ -171,7 +192,9 @@ def test_iteration_cap_is_exact():
     for cap in (1, 2, 3):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            r = solve(ocp, x0, x_ref, settings=SQPSettings(max_iter=cap, kkt_tol=1e-14, step_tol=1e-14))
+            r = solve(
+                ocp, x0, x_ref, settings=SQPSettings(max_iter=cap, kkt_tol=1e-14, step_tol=1e-14)
+            )
         assert r.sqp_iterations == cap
         assert len(r.qp_iterations) == cap
         assert r.status is SQPStatus.MAX_ITERATIONS
@@ -217,8 +240,9 @@ def test_sparse_terms_match_the_condensed_cost_and_gradient(horizon):
     X, A, Bm = ocp.dynamics.linearize(x0, U, params)
     J, g, _ = condense(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R)
     scale = np.full(4 * horizon, 500.0)
-    J_s, g_s, q, _ = sparse_terms(X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights,
-                                  ocp.R, scale)
+    J_s, g_s, q, _ = sparse_terms(
+        X, A, Bm, U, x_ref, np.zeros_like(U), ocp.stage_weights, ocp.R, scale
+    )
     assert J_s == pytest.approx(J, rel=1e-12)
     np.testing.assert_allclose(g_s, g, rtol=1e-10, atol=1e-8 * np.abs(g).max())
     assert q.size == horizon * (4 + 6)
@@ -232,8 +256,9 @@ def test_sparse_and_condensed_formulations_give_the_same_solution(n_general):
     G = np.ones((1, 60)) if n_general else None
     g = np.array([-200.0]) if n_general else None
     dense = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT)
-    banded = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT,
-                   formulation="sparse")
+    banded = solve(
+        ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT, formulation="sparse"
+    )
     assert dense.status.usable and banded.status.usable
     assert banded.cost == pytest.approx(dense.cost, rel=1e-9)
     np.testing.assert_allclose(banded.U, dense.U, atol=0.05)  # N; the cost is flat there
@@ -244,7 +269,9 @@ def test_sparse_and_condensed_formulations_give_the_same_solution(n_general):
 def test_formulation_choice_and_its_errors():
     ocp, _, _ = falcon_instance("sine", 12, 0.0)
     assert SQPSolver(ocp, "osqp", formulation="auto").formulation == "sparse"
-    assert SQPSolver(falcon_instance("sine", 5, 0.0)[0], formulation="auto").formulation == "condensed"
+    assert (
+        SQPSolver(falcon_instance("sine", 5, 0.0)[0], formulation="auto").formulation == "condensed"
+    )
     with pytest.raises(UnknownNameError, match="'banded'"):
         SQPSolver(ocp, formulation="banded")
     if "daqp" in available_backends():
@@ -267,10 +294,20 @@ def test_result_reports_flops_of_its_own_iterations():
     ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
     r = solve(ocp, x0, x_ref, settings=TIGHT)
     assert r.flops["measured"] == pytest.approx(sqp_flops(20, r.qp_iterations, 1e-6)[0])
-    assert set(r.timings) == {"linearize", "condense", "qp", "qp_update", "qp_solve",
-                              "line_search", "total"}
+    assert set(r.timings) == {
+        "linearize",
+        "condense",
+        "qp",
+        "qp_update",
+        "qp_solve",
+        "line_search",
+        "total",
+    }
     assert r.timings["qp_update"] + r.timings["qp_solve"] <= r.timings["qp"]
-    assert sum(r.timings[k] for k in ("linearize", "condense", "qp", "line_search")) <= r.timings["total"]
+    assert (
+        sum(r.timings[k] for k in ("linearize", "condense", "qp", "line_search"))
+        <= r.timings["total"]
+    )
 
 
 def test_unknown_backend_lists_the_installed_ones():
@@ -278,19 +315,31 @@ def test_unknown_backend_lists_the_installed_ones():
         make_backend("nosuchsolver")
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"horizon": 0}, "horizon"),
-    ({"R": [[0.0]]}, "positive definite"),
-    ({"Q": [[1.0, 2.0], [0.0, 1.0]]}, "symmetric"),
-    ({"Q": [-1.0, 1.0]}, "semidefinite"),
-    ({"lb": 1.0, "ub": -1.0}, "lb must not exceed ub"),
-    ({"Q": [1.0, 2.0, 3.0]}, "shape"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"horizon": 0}, "horizon"),
+        ({"R": [[0.0]]}, "positive definite"),
+        ({"Q": [[1.0, 2.0], [0.0, 1.0]]}, "symmetric"),
+        ({"Q": [-1.0, 1.0]}, "semidefinite"),
+        ({"lb": 1.0, "ub": -1.0}, "lb must not exceed ub"),
+        ({"Q": [1.0, 2.0, 3.0]}, "shape"),
+    ],
+)
 def test_ocp_rejects_bad_structure(kwargs, match):
-    args = {"dynamics": LinearDynamics(np.eye(2), [[0.0], [1.0]]), "horizon": 3, "Q": [1.0, 1.0],
-            "R": [[1.0]], "P": [1.0, 1.0], "lb": -1.0, "ub": 1.0, **kwargs}
-    with pytest.raises(InvalidParameterError if "shape" not in match else DimensionError,
-                       match=match):
+    args = {
+        "dynamics": LinearDynamics(np.eye(2), [[0.0], [1.0]]),
+        "horizon": 3,
+        "Q": [1.0, 1.0],
+        "R": [[1.0]],
+        "P": [1.0, 1.0],
+        "lb": -1.0,
+        "ub": 1.0,
+        **kwargs,
+    }
+    with pytest.raises(
+        InvalidParameterError if "shape" not in match else DimensionError, match=match
+    ):
         OCP(**args)
 
 

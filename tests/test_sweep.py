@@ -116,8 +116,18 @@ def test_cli_example_gives_one_row_per_run(tmp_path, capsys):
 def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
     monkeypatch.setattr("experiments.sweep.CONNECT_TIMEOUT", "1s")
-    argv = ["sweep", "--controllers", "bsc", "--steps", "5", "--dask", "tcp://127.0.0.1:9",
-            "--out", str(tmp_path), "--quiet"]
+    argv = [
+        "sweep",
+        "--controllers",
+        "bsc",
+        "--steps",
+        "5",
+        "--dask",
+        "tcp://127.0.0.1:9",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "cannot reach a dask scheduler" in err and "\n" not in err

@@ -89,7 +89,8 @@ class FalconReference:
         cross = xd1 * yd2 - yd1 * xd2
         r_d = cross / speed2
         udot_d = (xd1 * xd2 + yd1 * yd2) / u_d
-        rdot_d = ((xd1 * yd3 - yd1 * xd3) * speed2 - 2.0 * cross * (xd1 * xd2 + yd1 * yd2)) / speed2**2
+        rdot_d = ((xd1 * yd3 - yd1 * xd3) * speed2
+                  - 2.0 * cross * (xd1 * xd2 + yd1 * yd2)) / speed2**2
         psi_d = self._unwrapped_heading(t, np.arctan2(yd1, xd1))
         x_d = np.column_stack([p[:, 0], p[:, 1], psi_d, u_d, np.zeros_like(u_d), r_d])
         return {

@@ -34,7 +34,8 @@ def make_backend(name: str | QPBackend = "osqp", **options) -> QPBackend:
     if solver in qpsolvers.available_solvers and name != "osqp":
         return QpsolversBackend(solver, **options)
     known = available_backends()
-    hint = f"; pip install qpsolvers[{name}]" if f"{name}_solve_qp" in qpsolvers.solvers.__all__ else ""
+    installable = f"{name}_solve_qp" in qpsolvers.solvers.__all__
+    hint = f"; pip install qpsolvers[{name}]" if installable else ""
     raise UnknownNameError(
         f"QP backend {name!r} is not installed (installed: {', '.join(known)}){hint}"
     )

@@ -43,9 +43,11 @@ class OSQPSettings:
     def __post_init__(self) -> None:
         for name in ("eps_abs", "eps_rel"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise InvalidParameterError(f"OSQP {name} must be positive, got {getattr(self, name)!r}")
+                raise InvalidParameterError(
+                    f"OSQP {name} must be positive, got {getattr(self, name)!r}")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise InvalidParameterError(f"OSQP max_iter must be an integer >= 1, got {self.max_iter!r}")
+            raise InvalidParameterError(
+                f"OSQP max_iter must be an integer >= 1, got {self.max_iter!r}")
 
     @classmethod
     def from_options(cls, **options) -> OSQPSettings:
@@ -99,7 +101,8 @@ class OSQPBackend:
         lower, upper = self._limits(lb, ub, h, m)
         opts = asdict(self.settings)
         self._solver = osqp.OSQP()
-        self._solver.setup(P=P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True, **opts)
+        self._solver.setup(P=P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True,
+                           **opts)
         ext = getattr(self._solver, "_solver", None)
         usable = all(hasattr(ext, name) for name in ("update_data_vec", "update_data_mat",
                                                        "warm_start", "solve", "info", "solution"))
