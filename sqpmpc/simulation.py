@@ -183,7 +183,9 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     x = np.empty((steps + 1, nx))
     x[0] = x0
     n_tau, n_thr = None, None
-    tau = thrusts = w_log = None
+    tau: np.ndarray | None = None
+    thrusts: np.ndarray | None = None
+    w_log: np.ndarray | None = None
     solve_ms = np.zeros(steps)
     sqp_iter = np.zeros(steps, dtype=np.int64)
     qp_iter = np.zeros(steps, dtype=np.int64)

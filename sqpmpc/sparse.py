@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -146,7 +147,7 @@ class SparseOSQP:
         self.settings = settings or OSQPSettings()
         self.eps = self.settings.eps_abs
         self._osqp = osqp
-        self._solver = None
+        self._solver: Any = None  # the compiled OSQP solver object once set up
         self._y: np.ndarray | None = None
         self.setups = 0
         self.phase_time = {"update": 0.0, "solve": 0.0}  #: cumulative seconds

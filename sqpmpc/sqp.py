@@ -168,6 +168,7 @@ class SQPSolver:
         if self.formulation == "sparse":
             structure = SparseStructure(ocp.horizon, ocp.nx, ocp.nu, ocp.n_general, self._W,
                                         self._R, self.scale)
+            assert isinstance(self.backend, OSQPBackend)  # choose_formulation checked it
             self._sparse = SparseOSQP(structure, self.backend.settings)
 
     def solve(self, x0, x_ref, u_ref=None, params=None, G=None, g=None, U0=None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -29,7 +30,7 @@ def as_array(value, name: str, shape: tuple[int | None, ...], *, finite: bool = 
 
 def measurement(t, x, nx: int) -> tuple[float, np.ndarray]:
     """A controller's input: a finite time (s) and a finite state of ``nx`` entries."""
-    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not np.isfinite(t):
+    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
         raise NonFiniteError(f"time t must be a finite number of seconds, got {t!r}")
     return float(t), as_array(x, "measured state x", (nx,))
 
@@ -44,7 +45,7 @@ def positive_int(value, name: str, minimum: int = 1) -> int:
 
 def positive_float(value, name: str, *, allow_zero: bool = False) -> float:
     """A finite float > 0 (or >= 0)."""
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and np.isfinite(value)
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
     if not ok or value < 0 or (value == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise InvalidParameterError(f"{name} must be a finite number {bound}, got {value!r}; "

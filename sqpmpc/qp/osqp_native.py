@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -73,8 +74,8 @@ class OSQPBackend:
     def __init__(self, settings: OSQPSettings | None = None, direct: bool = True) -> None:
         self.settings = settings or OSQPSettings()
         self.eps = self.settings.eps_abs
-        self._solver = None
-        self._ext = None
+        self._solver: Any = None  # osqp.OSQP once set up
+        self._ext: Any = None  # its compiled solver object
         self._shape: tuple[int, int] | None = None
         self.setups = 0  #: how many times a workspace was set up (a test checks it stays 1)
         #: cumulative seconds in setup/update and in the ADMM solve (the profile's split)
