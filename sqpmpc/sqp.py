@@ -108,8 +108,9 @@ class SQPResult:
 FORMULATIONS = ("condensed", "sparse", "auto")
 #: ``auto`` takes the sparse QP from this horizon on, for problems with at least
 #: SPARSE_MIN_INPUTS inputs a stage. Measured by `sqpmpc bench` (horizon scaling): the
-#: Falcon NMPC (4 inputs) crosses over between N = 10 and 12; the one-input subproblems
-#: of the distributed controllers are faster condensed at every N up to 80.
+#: Falcon NMPC (4 inputs) crosses over between N = 10 and 20 (at N = 12, 0.41 ms sparse
+#: against 0.49 ms condensed); the one-input subproblems of the distributed controllers
+#: are faster condensed at every N up to 80.
 SPARSE_FROM_HORIZON = 12
 SPARSE_MIN_INPUTS = 2
 

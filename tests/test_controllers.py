@@ -6,8 +6,10 @@ import pytest
 from experiments.runs import RunConfig, build_controller, run
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle
 from models.trajectories import trajectory_by_name
-from sqpmpc.controllers import RDMPC
+from sqpmpc.controllers import DMPC, RDMPC
 from sqpmpc.controllers.base import shift
+from sqpmpc.errors import InvalidParameterError
+from sqpmpc.qp import OSQPBackend
 from sqpmpc.simulation import CONVERGED_TOL
 
 
@@ -146,3 +148,10 @@ def test_rdmpc_with_a_binding_budget_adapts_and_converges():
     assert caps[0] == 500 and min(caps) < 500
     assert np.all(np.diff(caps[:40]) <= 0)
     assert result.summary()["mean_position_error_last_10s"] < CONVERGED_TOL
+
+
+def test_concurrent_subproblems_refuse_a_shared_backend_instance():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    with pytest.raises(InvalidParameterError, match="backend name"):
+        DMPC(vehicle, reference, 5, OSQPBackend(), parallel=True)

@@ -79,6 +79,10 @@ class DMPC:
         self.settings = controller_settings(settings)
         self.delayed_neighbours = bool(delayed_neighbours)
         self.parallel = bool(parallel)
+        if self.parallel and not isinstance(backend, str):
+            raise InvalidParameterError(
+                "parallel=True needs a backend name (e.g. 'osqp'), got the instance "
+                f"{backend!r}: the concurrent subproblems would share one QP workspace")
         self.law = safe_law
         self.formulation = formulation
         self.safe = SafeCommand(vehicle, safe_law)
