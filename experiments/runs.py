@@ -37,6 +37,7 @@ class RunConfig:
     parallel: bool = False  #: DMPC solves its three subproblems concurrently (thread pool)
     time_budget: float = 0.1  #: rDMPC t_max (s)
     adapt_horizon: bool = False  #: rDMPC also adapts N
+    apply_late: bool = False  #: rDMPC applies a step that overran t_max (the paper's choice)
     dt: float = 0.1  #: sampling period (s)
     method: str = "euler"  #: discretization of model and plant
     formulation: str = "auto"  #: QP of each SQP iteration: condensed, sparse or auto
@@ -75,7 +76,8 @@ def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: Falco
     if config.controller == "mdmpc":
         return MDMPC(vehicle, reference, law, N, backend, formulation=form)
     return RDMPC(vehicle, reference, law, N, backend, t_max=config.time_budget,
-                 adapt_horizon=config.adapt_horizon, formulation=form)
+                 adapt_horizon=config.adapt_horizon, apply_late=config.apply_late,
+                 formulation=form)
 
 
 def run(config: RunConfig, progress=None) -> SimulationResult:
@@ -105,6 +107,7 @@ def run(config: RunConfig, progress=None) -> SimulationResult:
         "delayed_neighbours": config.delayed_neighbours,
         "parallel": config.parallel if config.controller == "dmpc" else None,
         "time_budget": config.time_budget if config.controller == "rdmpc" else None,
+        "apply_late": config.apply_late if config.controller == "rdmpc" else None,
         "method": config.method,
         "formulation": None if config.controller == "bsc" else config.formulation,
         "thrust_limit": vehicle.thrust_limit,

@@ -73,6 +73,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-budget", type=float, default=d.time_budget,
                    help="rDMPC t_max in seconds (default: 0.1)")
     p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
+    p.add_argument("--apply-late", action="store_true",
+                   help="rDMPC applies a solution that overran the time budget, instead of "
+                        "the safe command")
     p.add_argument("--parallel", action="store_true",
                    help="DMPC solves its subproblems concurrently on a thread pool")
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
