@@ -16,6 +16,7 @@ import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    versions = {}
+    versions: dict[str, str | None] = {}
     for pkg in ("numpy", "scipy", "numba", "osqp", "qpsolvers", "casadi"):
         try:
             versions[pkg] = md.version(pkg)
@@ -129,7 +130,7 @@ def casadi_step(horizon: int, method: str):
     x = p[:6]
     xref = ca.reshape(p[6:], 6, N + 1)
     Q, P = vehicle.Q, vehicle.P
-    J = 0
+    J: Any = 0  # a CasADi expression once the first term is added
     for k in range(N + 1):
         e = x - xref[:, k]
         W = Q if k < N else P
@@ -222,7 +223,9 @@ def peers(steps: int, horizons=(5,)) -> dict:
         have_casadi = False
     for N in horizons:
         for trajectory in ("sine", "eight"):
-            row = {"engine (native OSQP)": _closed_loop(engine_step(N), trajectory, steps, N)}
+            row: dict[str, Any] = {
+                "engine (native OSQP)": _closed_loop(engine_step(N), trajectory, steps, N)
+            }
             if have_casadi:
                 row["casadi ipopt"] = _closed_loop(casadi_step(N, "ipopt"), trajectory, steps, N)
                 with _silenced():  # its OSQP prints every failed QP's matrices
@@ -252,7 +255,7 @@ def horizon_scaling(steps: int, horizons) -> dict:
 
     Also the fitted exponent and the horizon from which the sparse QP beats condensing.
     """
-    out = {}
+    out: dict[str, Any] = {}
     for label, c, formulation in SCALING_SERIES:
         rows = []
         for N in horizons:
@@ -388,16 +391,17 @@ def profile(steps: int) -> dict:
     law = Backstepping(reference)
     out = {}
     for name in ("nmpc", "mdmpc"):
-        ctrl = (
-            NMPC(FalconVehicle(), reference, 5, safe_law=law)
-            if name == "nmpc"
-            else MDMPC(FalconVehicle(), reference, law, 5)
-        )
+        ctrl: NMPC | MDMPC
+        if name == "nmpc":
+            ctrl = NMPC(FalconVehicle(), reference, 5, safe_law=law)
+            solvers = [ctrl.solver]
+        else:
+            ctrl = MDMPC(FalconVehicle(), reference, law, 5)
+            solvers = [p.solver for p in ctrl.problems(5)]
         ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
         acc = dict.fromkeys(
             ("linearize", "condense", "qp", "qp_update", "qp_solve", "line_search", "total"), 0.0
         )
-        solvers = [ctrl.solver] if name == "nmpc" else [p.solver for p in ctrl.problems(5)]
         for solver in solvers:
             _timed(solver, acc)
         x, step_total = step(X0, ctrl.command(0.0, X0).tau), 0.0

@@ -124,7 +124,7 @@ def planned_runs(plan: Plan, base: RunConfig) -> list[tuple[str, str, RunConfig]
     return runs
 
 
-def reproduce(out: Path, quick: bool = False, progress: bool = True) -> dict:
+def reproduce(out: Path, quick: bool = False, progress: bool = True) -> list[dict]:
     """Run the study, draw the figures, write report.md; returns the claims."""
     plan = QUICK if quick else FULL
     out.mkdir(parents=True, exist_ok=True)

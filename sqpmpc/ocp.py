@@ -41,7 +41,7 @@ class OCP:
     Q: np.ndarray
     R: np.ndarray
     P: np.ndarray
-    lb: np.ndarray
+    lb: np.ndarray  #: (N, nu), (nu,) or one number (stored as (N, nu))
     ub: np.ndarray
     n_general: int = 0
     stage_weights: np.ndarray = field(init=False, repr=False)

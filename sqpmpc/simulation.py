@@ -182,10 +182,8 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     controller.reset()
     x = np.empty((steps + 1, nx))
     x[0] = x0
-    n_tau, n_thr = None, None
-    tau: np.ndarray | None = None
-    thrusts: np.ndarray | None = None
-    w_log: np.ndarray | None = None
+    # sized at the first command, when the controller's output sizes are known
+    tau = thrusts = w_log = np.zeros((0, 0))
     solve_ms = np.zeros(steps)
     sqp_iter = np.zeros(steps, dtype=np.int64)
     qp_iter = np.zeros(steps, dtype=np.int64)
@@ -197,7 +195,7 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
         for k in range(steps):
             t = k * dt
             cmd = controller.command(t, x[k])
-            if tau is None:
+            if k == 0:
                 n_tau, n_thr = cmd.tau.size, cmd.thrusts.size
                 tau = np.zeros((steps, n_tau))
                 thrusts = np.zeros((steps, n_thr))
@@ -220,8 +218,6 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     except KeyboardInterrupt:
         interrupted, stop_reason = True, "keyboard_interrupt"
     done = k if interrupted else steps
-    if tau is None:  # interrupted before the first command
-        tau, thrusts, w_log = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
     t_grid = np.arange(done + 1) * dt
     x = x[:done + 1]
     with np.errstate(all="ignore"):

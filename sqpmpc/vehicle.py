@@ -37,7 +37,12 @@ class Vehicle(Protocol):
     dt: float  #: sampling period (s)
     thrust_limit: float  #: |u_i| <= thrust_limit (N)
     force_limit: float  #: |tau_j| <= force_limit in the distributed problems, (12) (N)
-    subsystems: tuple[Subsystem, ...]
+
+    @property
+    def subsystems(self) -> tuple[Subsystem, ...]:
+        """The subsystems of the distributed problems, in solving order."""
+        ...
+
     Q: np.ndarray  #: stage weight of (8)
     P: np.ndarray  #: terminal weight of (8)
     r_weight: float  #: weight on each input, R = r_weight I

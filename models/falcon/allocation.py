@@ -15,7 +15,7 @@ B_PINV = np.linalg.pinv(B)
 #: Limit of each thruster |u_i| <= u_max (N).
 THRUST_LIMIT = 500.0
 #: Largest generalized thrust with a feasible allocation, u_max / ||B+||_inf of (12) (N).
-TAU_MAX = THRUST_LIMIT / np.linalg.norm(B_PINV, ord=np.inf)
+TAU_MAX = float(THRUST_LIMIT / np.linalg.norm(B_PINV, ord=np.inf))
 #: The authors' rounding of TAU_MAX, used in the distributed problems (N).
 TAU_MAX_PAPER = 318.0
 

@@ -37,7 +37,8 @@ class _Subproblem:
         self.idx = idx
         self.ocp = OCP(vehicle.subsystem_dynamics(sub), horizon, vehicle.Q[np.ix_(idx, idx)],
                        np.array([[vehicle.r_weight]]), vehicle.P[np.ix_(idx, idx)],
-                       -vehicle.force_limit, vehicle.force_limit, n_general=n_general)
+                       np.array([-vehicle.force_limit]), np.array([vehicle.force_limit]),
+                       n_general=n_general)
         self.solver = SQPSolver(self.ocp, backend, settings, formulation)
 
 
@@ -130,6 +131,7 @@ class DMPC:
 
     def assumed_forces(self, sub_index: int) -> np.ndarray:
         """tau_hat seen by one subsystem: (16), or with delayed neighbours for Figs 11-12."""
+        assert self.tau_hat is not None and self._tau_hat_previous is not None  # after step 1
         if not self.delayed_neighbours:
             return self.tau_hat
         tau = shift(self._tau_hat_previous)
@@ -226,12 +228,14 @@ class DMPC:
 
     def _safe_thrusts(self, t, x) -> np.ndarray:
         """The shifted assumed thrusts if still valid, else the auxiliary law (and re-init)."""
-        thrusts = self.vehicle.allocate(self.tau_hat[0]) if self.tau_hat is not None else None
-        if thrusts is not None and self.safe.valid(thrusts) and np.all(
-                np.abs(self.tau_hat) <= self.vehicle.force_limit * (1 + 1e-9)):
-            self._tau_hat_previous = self.tau_hat
-            self.tau_hat = shift(self.tau_hat)
-            return thrusts
+        tau_hat = self.tau_hat
+        if tau_hat is not None:
+            thrusts = self.vehicle.allocate(tau_hat[0])
+            within = (np.abs(tau_hat) <= self.vehicle.force_limit * (1 + 1e-9)).all()
+            if self.safe.valid(thrusts) and within:
+                self._tau_hat_previous = tau_hat
+                self.tau_hat = shift(tau_hat)
+                return thrusts
         self.tau_hat = None
         return self.safe.auxiliary(t, x)
 

@@ -27,7 +27,7 @@ def centralized_ocp(vehicle: Vehicle, horizon: int) -> OCP:
     """(7)/(8) in thrust space: each thrust within the limit, R = r_weight I, Q and P."""
     n = vehicle.n_thrusters
     return OCP(vehicle.thrust_dynamics(), horizon, vehicle.Q, vehicle.r_weight * np.eye(n),
-               vehicle.P, -vehicle.thrust_limit, vehicle.thrust_limit)
+               vehicle.P, np.full(n, -vehicle.thrust_limit), np.full(n, vehicle.thrust_limit))
 
 
 #: Closed-loop minimal step (0.15 N of a 500 N limit): with the shifted warm start a
