@@ -37,6 +37,7 @@ class FalconReference:
         self._extend_grid(max(duration, 1.0))
         self._table_states = np.empty((0, 6))
         self._table_forces = np.empty((0, 3))
+        self._table_augmented: dict[str, np.ndarray] = {}
 
     # -- tables on the sampling grid: the controllers ask for t = k delta only ---------
     def _grid_index(self, t: np.ndarray):
@@ -51,7 +52,8 @@ class FalconReference:
         if needed > self._table_states.shape[0]:
             size = max(2 * needed, 512)
             grid = np.arange(size) * self.sample_period
-            self._table_states = self._states(grid)
+            self._table_augmented = self._augment(grid)
+            self._table_states = self._table_augmented["x_d"]
             self._table_forces = self._forces(grid)
         return k
 
@@ -77,9 +79,12 @@ class FalconReference:
         and ``nu_d_dot`` = [udot_d, 0, rdot_d].
         """
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        if not np.all(np.isfinite(t)):
-            raise NonFiniteError(f"reference times must be finite seconds, got {t!r}; "
-                                 "check the time passed to the controller")
+        k = self._grid_index(t)
+        if k is not None:  # copies: callers may change the arrays they get
+            return {name: table[k] for name, table in self._table_augmented.items()}
+        return self._augment(t)
+
+    def _augment(self, t: np.ndarray) -> dict[str, np.ndarray]:
         p, p1, p2, p3 = self.trajectory.derivatives(t)
         xd1, yd1 = p1[:, 0], p1[:, 1]
         xd2, yd2 = p2[:, 0], p2[:, 1]
@@ -114,7 +119,7 @@ class FalconReference:
         return x_d
 
     def _states(self, t) -> np.ndarray:
-        return self.augment(t)["x_d"]
+        return self._augment(t)["x_d"]
 
     # -- (17) ---------------------------------------------------------------------------
     def forces(self, t) -> np.ndarray:
@@ -130,7 +135,7 @@ class FalconReference:
                   F_{vd} = M_{\dot u} u_d r_d,\quad
                   F_{rd} = M_{\dot r}\dot r_d + N_r r_d + D_r r_d|r_d|
         """
-        a = self.augment(t)
+        a = self._augment(t)
         P = self.parameters
         u_d, r_d = a["x_d"][:, 3], a["x_d"][:, 5]
         udot_d, rdot_d = a["nu_d_dot"][:, 0], a["nu_d_dot"][:, 2]
