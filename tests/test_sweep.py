@@ -1,6 +1,7 @@
 """Sweeps: the process pool and a dask cluster agree, reruns resume, failures are rows."""
 
 import json
+import socket
 
 import numpy as np
 import pytest
@@ -27,6 +28,16 @@ def _lines(out):
     return (out / ROWS_FILE).read_text().splitlines()
 
 
+def _localhost_sockets() -> bool:
+    try:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _localhost_sockets(), reason="a LocalCluster needs localhost sockets")
 def test_process_pool_and_local_dask_cluster_give_identical_rows(tmp_path):
     pytest.importorskip("distributed")
     pool = sweep(SMALL, tmp_path / "pool", workers=2, plots=False)
