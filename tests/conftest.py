@@ -1,5 +1,7 @@
-"""Hypothesis profiles: ``ci`` (the default) draws the same examples on every run, so a
-red CI is reproducible; ``explore`` draws new ones on each run.
+"""Hypothesis profiles: ``ci`` (the default) and ``explore``.
+
+``ci`` draws the same examples on every run, so a red CI is reproducible; ``explore``
+draws new ones on each run:
 
     python -m pytest --hypothesis-profile=explore tests/test_reliability.py
 """
