@@ -250,6 +250,18 @@ SCALING_SERIES = (
 )
 
 
+def _case_i(controller: str, N: int, steps: int, **options):
+    """A Case I closed loop of Items 2 and 4; its summary's flops and RMSE columns."""
+    r = run(RunConfig(controller=controller, trajectory="sine", horizon=N, steps=steps, **options))
+    s = r.summary()
+    columns = {
+        "flops_measured": s["flops_measured_mean"],
+        "flops_a_priori": s["flops_a_priori_mean"],
+        "position_rmse": s["position_rmse"],
+    }
+    return r, s, columns
+
+
 def horizon_scaling(steps: int, horizons) -> dict:
     """Item 2: per-step time, QP size, iterations and flops against N.
 
@@ -259,12 +271,7 @@ def horizon_scaling(steps: int, horizons) -> dict:
     for label, c, formulation in SCALING_SERIES:
         rows = []
         for N in horizons:
-            r = run(
-                RunConfig(
-                    controller=c, trajectory="sine", horizon=N, steps=steps, formulation=formulation
-                )
-            )
-            s = r.summary()
+            _, s, columns = _case_i(c, N, steps, formulation=formulation)
             n_dec = (4 if c == "nmpc" else 1) * N + (6 * N if formulation == "sparse" else 0)
             rows.append(
                 {
@@ -274,9 +281,7 @@ def horizon_scaling(steps: int, horizons) -> dict:
                     "mean_ms": s["solve_ms"]["mean"],
                     "sqp_iter_per_step": s["sqp_iter_total"] / s["steps"],
                     "qp_iter_per_step": s["qp_iter_total"] / s["steps"],
-                    "flops_measured": s["flops_measured_mean"],
-                    "flops_a_priori": s["flops_a_priori_mean"],
-                    "position_rmse": s["position_rmse"],
+                    **columns,
                 }
             )
         n = np.array([r["N"] for r in rows], float)
@@ -309,12 +314,7 @@ def distributed(steps: int, horizons) -> dict:
     for label, c, concurrent in series:
         rows = []
         for N in horizons:
-            r = run(
-                RunConfig(
-                    controller=c, trajectory="sine", horizon=N, steps=steps, parallel=concurrent
-                )
-            )
-            s = r.summary()
+            r, _, columns = _case_i(c, N, steps, parallel=concurrent)
             ms = r.solve_ms[1:]  # the first update also solves the centralized (7)
             parallel = [st.extra.get("parallel_ms", np.nan) for st in r.stats[1:]]
             rows.append(
@@ -324,9 +324,7 @@ def distributed(steps: int, horizons) -> dict:
                     "ideal_parallel_median_ms": float(np.nanmedian(parallel))
                     if c == "dmpc"
                     else None,
-                    "flops_a_priori": s["flops_a_priori_mean"],
-                    "flops_measured": s["flops_measured_mean"],
-                    "position_rmse": s["position_rmse"],
+                    **columns,
                 }
             )
         out[label] = rows

@@ -155,7 +155,14 @@ def reproduce(out: Path, quick: bool = False, progress: bool = True) -> list[dic
 
 
 # -- figures ---------------------------------------------------------------------------
-def _path_plot(ax, runs: dict[str, SimulationResult], title: str) -> None:
+FIGURE_FORMATS = ("png", "pdf")
+
+
+def _path_figure(runs: dict[str, SimulationResult], title: str, path: Path) -> None:
+    """One x-y figure: the reference and each run's path, saved as PNG and PDF."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
     first = next(iter(runs.values()))
     ax.plot(first.x_d[:, 0], first.x_d[:, 1], color=COLOURS["ref"], lw=1.5, label=LABELS["ref"])
     for name, r in runs.items():
@@ -168,6 +175,7 @@ def _path_plot(ax, runs: dict[str, SimulationResult], title: str) -> None:
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=7)
+    save_figure(fig, path, FIGURE_FORMATS)
 
 
 def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
@@ -175,26 +183,22 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
     import matplotlib.pyplot as plt
 
     R = study.runs
-    fmts = ("png", "pdf")
+    fmts = FIGURE_FORMATS
     for i, case in enumerate(CASES, start=1):
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(
-            ax,
+        _path_figure(
             {c: R[("fig01-02_tracking", case, c)] for c in ALL},
             f"Fig. {i}: tracking, {CASES[case]}, N = 5",
+            folder / f"fig{i:02d}_tracking_{case}",
         )
-        save_figure(fig, folder / f"fig{i:02d}_tracking_{case}", fmts)
     for j, (case, N) in enumerate(plan.lost):
         # The paper's Figs 3-4 first; the other (case, N) pairs are supplementary.
         name = f"Fig. {3 + j}" if j < 2 else "Supplement"
         stem = f"fig{3 + j:02d}" if j < 2 else "supp"
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(
-            ax,
+        _path_figure(
             {c: R[("fig03-04_lost_stability", f"{case}_N{N}", c)] for c in MPC},
             f"{name}: lost stability, {CASES[case]}, N = {N}",
+            folder / f"{stem}_lost_stability_{case}_N{N}",
         )
-        save_figure(fig, folder / f"{stem}_lost_stability_{case}_N{N}", fmts)
     # Fig 5: time and flops per update against N.
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
     for row, case in enumerate(CASES):
@@ -255,25 +259,21 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
         fig.suptitle(f"Fig. {i}: thruster commands, {CASES[case]}")
         save_figure(fig, folder / f"fig{i:02d}_thrusts_{case}", fmts)
     for i, case in enumerate(CASES, start=9):
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(
-            ax,
+        _path_figure(
             {c: R[("fig09-10_robustness", case, c)] for c in ALL},
             f"Fig. {i}: 20% model error and disturbance, {CASES[case]}",
+            folder / f"fig{i:02d}_robustness_{case}",
         )
-        save_figure(fig, folder / f"fig{i:02d}_robustness_{case}", fmts)
     for i, case in enumerate(CASES, start=11):
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        _path_plot(
-            ax,
+        _path_figure(
             {"dmpc": R[("fig11-12_mismatched", case, "dmpc")]},
             f"Fig. {i}: DMPC, mismatched assumed trajectories, {CASES[case]}",
+            folder / f"fig{i:02d}_mismatched_{case}",
         )
-        save_figure(fig, folder / f"fig{i:02d}_mismatched_{case}", fmts)
 
 
 def _budget_runs(R, case: str, budgets: dict) -> list[tuple[str, float, SimulationResult]]:
-    """RDMPC under the paper's t_max = 0.1 s and under the budget that binds here."""
+    """rDMPC under the paper's t_max = 0.1 s and under the budget that binds here."""
     return [
         ("rdmpc", 0.1, R[("fig01-02_tracking", case, "rdmpc")]),
         ("rdmpc_binding", budgets[case], R[("fig06_rdmpc_time", case, "rdmpc_binding")]),

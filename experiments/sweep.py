@@ -30,6 +30,7 @@ import numpy as np
 from sqpmpc.controllers import CONTROLLERS
 from sqpmpc.errors import BackendError, InvalidParameterError, unknown_name
 from sqpmpc.results import atomic_write
+from sqpmpc.simulation import CONVERGED_TOL, FINAL_WINDOW
 from sqpmpc.validation import positive_float, positive_int
 
 from .runs import RunConfig, run
@@ -38,9 +39,8 @@ from .runs import RunConfig, run
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p95", "solve_ms_max", "wall_s")
 ROWS_FILE = "rows.jsonl"
 CONNECT_TIMEOUT = "10s"  #: to an existing dask scheduler
-#: Convergence is judged over the last third of a run, at most the last 10 s.
-CONVERGED_TOL = 0.05  # m, as in sqpmpc.simulation
-FINAL_WINDOW_MAX = 10.0  # s
+#: Convergence (below sqpmpc.simulation.CONVERGED_TOL) is judged over the last third of a
+#: run, at most its last FINAL_WINDOW s.
 
 
 @dataclass(frozen=True)
@@ -166,12 +166,22 @@ class SweepRun:
         object.__setattr__(self, "run_id", hashlib.sha1(key.encode()).hexdigest()[:16])
 
 
-def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
-    """Run one closed loop and summarize it as a row; an exception becomes the row's error."""
+def theorem3_on(trajectory: str, steps: int):
+    """``(x_d(0), condition)``: condition(x0) evaluates (26) for a run of ``steps`` steps."""
     from models.falcon import FALCON, TAU_MAX, Backstepping, FalconReference
     from models.falcon.backstepping import reference_bounds, theorem3_condition
     from models.trajectories import trajectory_by_name
 
+    dt = RunConfig.dt
+    reference = FalconReference(trajectory_by_name(trajectory), FALCON, (steps + 2) * dt,
+                                sample_period=dt)
+    law = Backstepping(reference, FALCON)
+    bounds = reference_bounds(reference, steps * dt)
+    return reference.states(0.0)[0], lambda x0: theorem3_condition(law, x0, TAU_MAX, bounds)
+
+
+def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
+    """Run one closed loop and summarize it as a row; an exception becomes the row's error."""
     start = time.perf_counter()
     row = {
         "run_id": spec.run_id,
@@ -189,13 +199,9 @@ def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
         },
     }
     try:
-        dt = RunConfig.dt
-        reference = FalconReference(
-            trajectory_by_name(spec.trajectory), FALCON, (spec.steps + 2) * dt, sample_period=dt
-        )
-        x0 = reference.states(0.0)[0] + np.asarray(spec.offset)
-        law = Backstepping(reference, FALCON)
-        bound = theorem3_condition(law, x0, TAU_MAX, reference_bounds(reference, spec.steps * dt))
+        x_d0, condition = theorem3_on(spec.trajectory, spec.steps)
+        x0 = x_d0 + np.asarray(spec.offset)
+        bound = condition(x0)
         row.update(chi0_norm=bound.chi_norm, theorem3_lhs=bound.lhs, theorem3_holds=bound.holds)
         config = RunConfig(
             controller=spec.controller,
@@ -227,7 +233,7 @@ def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
 def _metrics(result) -> dict:
     summary = result.summary()
     duration = float(result.t[-1] - result.t[0])
-    window = min(FINAL_WINDOW_MAX, duration / 3.0)
+    window = min(FINAL_WINDOW, duration / 3.0)
     final = result.final_error(window)
     return {
         "converged": bool(

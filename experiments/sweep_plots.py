@@ -50,30 +50,18 @@ def _success_against_plant_error(rows, design, out: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     save_figure(fig, out / "success_vs_plant_error")
-    plt.close(fig)
 
 
 def _condition_map(trajectory: str, half: float, steps: int):
     """LHS of (26) on a (dx, dy) grid about x_d(0), the other offsets zero."""
-    from models.falcon import FALCON, TAU_MAX, Backstepping, FalconReference
-    from models.falcon.backstepping import reference_bounds, theorem3_condition
-    from models.trajectories import trajectory_by_name
+    from models.falcon import TAU_MAX
 
-    dt = 0.1
-    reference = FalconReference(trajectory_by_name(trajectory), FALCON, (steps + 2) * dt)
-    law = Backstepping(reference)
-    bounds = reference_bounds(reference, steps * dt)
-    x_d0 = reference.states(0.0)[0]
+    from .sweep import theorem3_on
+
+    x_d0, condition = theorem3_on(trajectory, steps)
     axis = np.linspace(-half, half, GRID)
-    lhs = np.array(
-        [
-            [
-                theorem3_condition(law, x_d0 + np.array([dx, dy, 0, 0, 0, 0]), TAU_MAX, bounds).lhs
-                for dx in axis
-            ]
-            for dy in axis
-        ]
-    )
+    lhs = np.array([[condition(x_d0 + np.array([dx, dy, 0, 0, 0, 0])).lhs for dx in axis]
+                    for dy in axis])
     return axis, lhs, TAU_MAX
 
 
@@ -133,7 +121,6 @@ def _region_of_attraction(rows, design, out: Path) -> None:
     fig.suptitle(f"Empirical region of attraction (plant error {100 * error:.0f}%, disturbance "
                  f"x{scale:g}) and Theorem 3's condition (26) (grey)")
     save_figure(fig, out / "region_of_attraction")
-    plt.close(fig)
 
 
 def _theorem3(rows, design, out: Path) -> None:
@@ -164,4 +151,3 @@ def _theorem3(rows, design, out: Path) -> None:
     right.legend(fontsize=8)
     right.grid(alpha=0.3)
     save_figure(fig, out / "theorem3")
-    plt.close(fig)

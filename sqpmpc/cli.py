@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SQPMPCError
+from .sqp import FORMULATIONS
 
 EXIT_USAGE = 2
 
@@ -80,7 +81,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="DMPC solves its subproblems concurrently on a thread pool")
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"))
     p.add_argument("--dt", type=float, default=d.dt, help="sampling period delta (s, default: 0.1)")
-    p.add_argument("--formulation", default=d.formulation, choices=("condensed", "sparse", "auto"),
+    p.add_argument("--formulation", default=d.formulation, choices=FORMULATIONS,
                    help="QP of each SQP iteration (default: auto, sparse for N >= 12 "
                         "with 4 inputs)")
 
@@ -175,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=int, default=5)
     p.add_argument("--backend", default="osqp")
     p.add_argument("--max-sqp-iter", type=int, default=50)
-    p.add_argument("--formulation", default="auto", choices=("condensed", "sparse", "auto"),
+    p.add_argument("--formulation", default="auto", choices=FORMULATIONS,
                    help="QP of each SQP iteration (default: auto, sparse for N >= 12)")
     p.add_argument("--json", action="store_true", help="print the solution as JSON")
     p.set_defaults(func=_solve)

@@ -78,8 +78,12 @@ class SimulationResult:
     stats: list[StepStats] = field(repr=False)
     #: controller, trajectory, horizon, ... for summary.json
     meta: dict = field(default_factory=dict)
-    interrupted: bool = False  #: the run stopped early (non-finite state or KeyboardInterrupt)
-    stop_reason: str = ""  #: "", "non_finite_state" or "keyboard_interrupt"
+    stop_reason: str = ""  #: why the run stopped early: "non_finite_state", "keyboard_interrupt"
+
+    @property
+    def interrupted(self) -> bool:
+        """The run stopped before its last step (non-finite state or KeyboardInterrupt)."""
+        return bool(self.stop_reason)
 
     @property
     def steps(self) -> int:
@@ -189,7 +193,7 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     qp_iter = np.zeros(steps, dtype=np.int64)
     status: list[str] = []
     stats: list[StepStats] = []
-    interrupted, stop_reason = False, ""
+    stop_reason = ""
     k = 0
     try:
         for k in range(steps):
@@ -210,14 +214,14 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
             if progress is not None:
                 progress(1)
             if not np.all(np.isfinite(x[k + 1])):
-                interrupted, stop_reason = True, "non_finite_state"
+                stop_reason = "non_finite_state"
                 k += 1
                 break
         else:
             k = steps
     except KeyboardInterrupt:
-        interrupted, stop_reason = True, "keyboard_interrupt"
-    done = k if interrupted else steps
+        stop_reason = "keyboard_interrupt"
+    done = k if stop_reason else steps
     t_grid = np.arange(done + 1) * dt
     x = x[:done + 1]
     with np.errstate(all="ignore"):
@@ -226,5 +230,4 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
         t=t_grid, x=x, x_d=x_d, tau=tau[:done], thrusts=thrusts[:done],
         disturbance=w_log[:done], solve_ms=solve_ms[:done], sqp_iter=sqp_iter[:done],
         qp_iter=qp_iter[:done], status=status[:done], stats=stats[:done],
-        meta={"dt": dt, **(meta or {})}, interrupted=interrupted,
-        stop_reason=stop_reason)
+        meta={"dt": dt, **(meta or {})}, stop_reason=stop_reason)

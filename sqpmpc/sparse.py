@@ -17,16 +17,17 @@ cost of each QP differs. The inputs are scaled by their bound range, as in conde
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
+import osqp
 import scipy.sparse as sp
 from numba import njit
 
 from .errors import BackendError
-from .qp.base import QPSolution, QPStatus
-from .qp.osqp_native import _STATUS, OSQPSettings
+from .qp.base import QPSolution
+from .qp.osqp_native import OSQP_INFINITY, OSQPSettings, compiled_solver, osqp_solution
 
 
 @njit(cache=True, nogil=True)
@@ -138,23 +139,22 @@ class SparseStructure:
 class SparseOSQP:
     """Native OSQP on the multiple-shooting QP: P set once, A's values updated each QP."""
 
-    name = "osqp-sparse"
-
     def __init__(self, structure: SparseStructure, settings: OSQPSettings | None = None) -> None:
-        import osqp
-
-        self.structure = structure
+        st = structure
+        self.structure = st
         self.settings = settings or OSQPSettings()
-        self.eps = self.settings.eps_abs
-        self._osqp = osqp
-        self._solver: Any = None  # the compiled OSQP solver object once set up
-        self._y: np.ndarray | None = None
-        self.setups = 0
+        self._wrapper: Any = None  # osqp.OSQP once set up; it owns the compiled solver
+        self._solver: Any = None
+        self._y: np.ndarray | None = None  #: dual warm start, the last usable QP's
         self.phase_time = {"update": 0.0, "solve": 0.0}  #: cumulative seconds
-
-    def reset_duals(self) -> None:
-        """Forget the dual warm start."""
-        self._y = None
+        # Row bounds, [dynamics (0), input bounds, general rows]: only the last two change.
+        self._n_dyn = st.N * st.nx
+        self._inputs = slice(self._n_dyn, self._n_dyn + st.N * st.nu)
+        self._general = slice(self._inputs.stop, st.n_rows)
+        self._lower = np.zeros(st.n_rows)
+        self._upper = np.zeros(st.n_rows)
+        self._lower[self._general] = -OSQP_INFINITY
+        self._zeros = np.zeros(st.n), np.zeros(st.n_rows)
 
     def solve(self, q, values, lbs, ubs, Gs, h) -> QPSolution:
         """Solve one QP, in the condensed QP's terms.
@@ -163,51 +163,42 @@ class SparseOSQP:
         input bounds and general rows, as the condensed QP returns them.
         """
         st = self.structure
-        n_dyn = st.N * st.nx
-        data = values if Gs is None else np.concatenate([values, Gs.ravel()])
-        Ax = data[st.to_csc]
-        zeros = np.zeros(n_dyn)
+        Ax = (values if Gs is None else np.concatenate([values, Gs.ravel()]))[st.to_csc]
+        lower, upper = self._lower, self._upper
+        np.clip(lbs, -OSQP_INFINITY, OSQP_INFINITY, out=lower[self._inputs])
+        np.clip(ubs, -OSQP_INFINITY, OSQP_INFINITY, out=upper[self._inputs])
         if st.m:
-            lower = np.concatenate([zeros, lbs, np.full(st.m, -np.inf)])
-            upper = np.concatenate([zeros, ubs, h])
-        else:
-            lower, upper = np.concatenate([zeros, lbs]), np.concatenate([zeros, ubs])
-        inf = 1e30
-        lower, upper = np.maximum(lower, -inf), np.minimum(upper, inf)
+            np.clip(h, -OSQP_INFINITY, OSQP_INFINITY, out=upper[self._general])
         try:
             t0 = time.perf_counter()
             if self._solver is None:
-                A = st.A_pattern.copy()
-                A.data = Ax
-                solver = self._osqp.OSQP()
-                solver.setup(P=st.P, q=q, A=A, l=lower, u=upper, verbose=False,
-                             warm_starting=True, **asdict(self.settings))
-                if not hasattr(solver, "_solver"):
-                    raise BackendError("the sparse formulation needs osqp 1.x (its compiled "
-                                       "solver object); install osqp>=1,<2")
-                self._wrapper = solver  # keeps the compiled solver alive
-                self._solver = solver._solver
-                self.setups += 1
+                self._setup(q, Ax, lower, upper)
             else:
                 self._solver.update_data_vec(q=q, l=lower, u=upper)
                 self._solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
-            y0 = self._y if self._y is not None else np.zeros(st.n_rows)
-            self._solver.warm_start(np.zeros(st.n), y0)
+            self._solver.warm_start(self._zeros[0], self._zeros[1] if self._y is None else self._y)
             t1 = time.perf_counter()
             self._solver.solve()
             self.phase_time["update"] += t1 - t0
             self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP (sparse) failed: {exc}") from exc
-        info = self._solver.info
-        status = _STATUS.get(info.status, QPStatus.FAILED)
-        z = self._solver.solution.x
-        if status.usable and not np.isfinite(z).all():
-            status = QPStatus.FAILED
-        if not status.usable:
-            self._y = None
-            return QPSolution(None, None, status, int(info.iter), info.status)
-        y = self._solver.solution.y.copy()
-        self._y = y
-        return QPSolution(x=z[st.input_columns].copy(), y=y[n_dyn:], status=status,
-                          iterations=int(info.iter), message=info.status)
+        info, solution = self._solver.info, self._solver.solution
+        full = osqp_solution(info.status, info.iter, solution.x, solution.y)
+        self._y = full.y
+        if full.x is None or full.y is None:
+            return full
+        return replace(full, x=full.x[st.input_columns], y=full.y[self._n_dyn:])
+
+    def _setup(self, q, Ax, lower, upper) -> None:
+        st = self.structure
+        A = st.A_pattern.copy()
+        A.data = Ax
+        wrapper = osqp.OSQP()
+        wrapper.setup(P=st.P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True,
+                      **asdict(self.settings))
+        solver = compiled_solver(wrapper)
+        if solver is None:
+            raise BackendError("the sparse formulation needs osqp 1.x (its compiled solver "
+                               "object); install osqp>=1,<2")
+        self._wrapper, self._solver = wrapper, solver

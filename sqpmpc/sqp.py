@@ -165,12 +165,14 @@ class SQPSolver:
         self._R = np.ascontiguousarray(ocp.R)
         self._duals: np.ndarray | None = None
         self.formulation = choose_formulation(formulation, ocp.horizon, ocp.nu, self.backend)
-        self._sparse = None
+        self._sparse: SparseOSQP | None = None
         if self.formulation == "sparse":
             structure = SparseStructure(ocp.horizon, ocp.nx, ocp.nu, ocp.n_general, self._W,
                                         self._R, self.scale)
             assert isinstance(self.backend, OSQPBackend)  # choose_formulation checked it
             self._sparse = SparseOSQP(structure, self.backend.settings)
+        #: what solves the QPs; its ``phase_time``, if any, splits the QP time
+        self._qp_solver = self._sparse or self.backend
 
     def solve(self, x0, x_ref, u_ref=None, params=None, G=None, g=None, U0=None,
               max_iter: int | None = None, *, check: bool = True) -> SQPResult:
@@ -204,8 +206,7 @@ class SQPSolver:
         feasible = G is None or bool((G @ U.ravel() <= g + FEASIBILITY_TOL * (1 + np.abs(g))).all())
         t_qp = t_ls = 0.0
         self._phase = dict.fromkeys(("linearize", "condense"), 0.0)
-        qp_backend = self._sparse or self.backend
-        self._qp_phase0 = dict(getattr(qp_backend, "phase_time", {}))
+        self._qp_phase0 = dict(getattr(self._qp_solver, "phase_time", {}))
         qp_iters: list[int | None] = []
         status, message, kkt = SQPStatus.MAX_ITERATIONS, "", np.inf
         y = self._duals if (self._duals is not None and
@@ -331,7 +332,7 @@ class SQPSolver:
                           SQPConvergenceWarning, stacklevel=3)
         total = time.perf_counter() - t_start
         timings = {**self._phase, "qp": t_qp, "line_search": t_ls, "total": total}
-        phase = getattr(self._sparse or self.backend, "phase_time", None)
+        phase = getattr(self._qp_solver, "phase_time", None)
         if phase:  # the backend's own split of the QP time
             timings["qp_update"] = phase["update"] - self._qp_phase0.get("update", 0.0)
             timings["qp_solve"] = phase["solve"] - self._qp_phase0.get("solve", 0.0)

@@ -138,6 +138,17 @@ def test_solve_prints_json(capsys):
             "not installed",
         ),
         (["simulate", "--plant-error", "-3", "--out", "x"], "greater than -1"),
+        # malformed values (issue 7)
+        (["simulate", "--steps", "ten", "--out", "x"], "invalid int value: 'ten'"),
+        (["simulate", "--dt", "0", "--out", "x"], "dt"),
+        (["simulate", "--plant-error", "nan", "--out", "x"], "plant error"),
+        (["simulate", "--disturbance-scale", "-1", "--out", "x"], "disturbance scale"),
+        (["simulate", "--controller", "rdmpc", "--time-budget", "0", "--out", "x"], "time budget"),
+        (["simulate", "--method", "rk45", "--out", "x"], "invalid choice"),
+        (["solve", "--time", "inf"], "finite"),
+        (["solve", "--trajectory", "circle", "--state", "0,0,0,0,0"], "6 finite comma-separated"),
+        (["solve", "--max-sqp-iter", "0"], "max-sqp-iter"),
+        (["solve", "--backend", "gurobi"], "installed: osqp"),
         (["solve", "--horizon", "-1"], "horizon"),
     ],
 )

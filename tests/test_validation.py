@@ -7,7 +7,6 @@ from experiments.runs import RunConfig
 from models.falcon import FALCON, Backstepping, FalconDynamics, FalconReference, FalconVehicle
 from models.falcon.parameters import FalconParameters
 from models.trajectories import Sinusoid, trajectory_by_name
-from sqpmpc.cli import main
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
 from sqpmpc.errors import (
     DimensionError,
@@ -194,26 +193,3 @@ def test_bad_input_raises_a_package_error_that_says_how_to_fix_it(what, call, er
 def test_every_controller_rejects_a_bad_measurement(controller, t, x, error, fragment):
     with pytest.raises(error, match=fragment.replace("(", r"\(").replace(")", r"\)")):
         controller.command(t, x)
-
-
-@pytest.mark.parametrize(
-    "argv, fragment",
-    [
-        (["simulate", "--steps", "ten", "--out", "x"], "invalid int value: 'ten'"),
-        (["simulate", "--dt", "0", "--out", "x"], "dt"),
-        (["simulate", "--plant-error", "nan", "--out", "x"], "plant error"),
-        (["simulate", "--disturbance-scale", "-1", "--out", "x"], "disturbance scale"),
-        (["simulate", "--controller", "rdmpc", "--time-budget", "0", "--out", "x"], "time budget"),
-        (["simulate", "--method", "rk45", "--out", "x"], "invalid choice"),
-        (["solve", "--time", "inf"], "finite"),
-        (["solve", "--trajectory", "circle", "--state", "0,0,0,0,0"], "6 finite comma-separated"),
-        (["solve", "--max-sqp-iter", "0"], "max-sqp-iter"),
-        (["solve", "--backend", "gurobi"], "installed: osqp"),
-    ],
-)
-def test_malformed_cli_values_are_one_line_with_status_2(argv, fragment, capsys):
-    with pytest.raises(SystemExit) as exc:
-        raise SystemExit(main(argv))
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert fragment in err and "\n" not in err and "Traceback" not in err

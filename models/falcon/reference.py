@@ -35,9 +35,8 @@ class FalconReference:
         self._grid_t = np.empty(0)
         self._grid_psi = np.empty(0)
         self._extend_grid(max(duration, 1.0))
-        self._table_states = np.empty((0, 6))
-        self._table_forces = np.empty((0, 3))
-        self._table_augmented: dict[str, np.ndarray] = {}
+        #: augment() and tau_d ("forces") at t = k delta, k < its length; grown on demand
+        self._tables: dict[str, np.ndarray] = {"x_d": np.empty((0, 6))}
 
     # -- tables on the sampling grid: the controllers ask for t = k delta only ---------
     def _grid_index(self, t: np.ndarray):
@@ -49,12 +48,10 @@ class FalconReference:
             return None
         k = k.astype(np.int64)
         needed = int(k.max()) + 1
-        if needed > self._table_states.shape[0]:
-            size = max(2 * needed, 512)
-            grid = np.arange(size) * self.sample_period
-            self._table_augmented = self._augment(grid)
-            self._table_states = self._table_augmented["x_d"]
-            self._table_forces = self._forces(grid)
+        if needed > self._tables["x_d"].shape[0]:
+            grid = np.arange(max(2 * needed, 512)) * self.sample_period
+            augmented = self._augment(grid)
+            self._tables = {**augmented, "forces": self._forces_of(augmented)}
         return k
 
     # -- heading unwrapping -------------------------------------------------------------
@@ -81,7 +78,7 @@ class FalconReference:
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         k = self._grid_index(t)
         if k is not None:  # copies: callers may change the arrays they get
-            return {name: table[k] for name, table in self._table_augmented.items()}
+            return {name: table[k] for name, table in self._tables.items() if name != "forces"}
         return self._augment(t)
 
     def _augment(self, t: np.ndarray) -> dict[str, np.ndarray]:
@@ -113,29 +110,25 @@ class FalconReference:
         """
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         k = self._grid_index(t)
-        x_d = self._table_states[k] if k is not None else self._states(t)
+        x_d = self._tables["x_d"][k] if k is not None else self._augment(t)["x_d"]
         if x_now is not None:
             x_d[:, 2] += TWO_PI * np.round((x_now[2] - x_d[0, 2]) / TWO_PI)
         return x_d
 
-    def _states(self, t) -> np.ndarray:
-        return self._augment(t)["x_d"]
-
     # -- (17) ---------------------------------------------------------------------------
     def forces(self, t) -> np.ndarray:
-        """Reference thrust tau_d(t) of (17), shape (len, 3); see :meth:`_forces`."""
+        """Reference thrust tau_d(t) of (17), shape (len, 3); see :meth:`_forces_of`."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         k = self._grid_index(t)
-        return self._table_forces[k] if k is not None else self._forces(t)
+        return self._tables["forces"][k] if k is not None else self._forces_of(self._augment(t))
 
-    def _forces(self, t) -> np.ndarray:
+    def _forces_of(self, a: dict[str, np.ndarray]) -> np.ndarray:
         r"""Reference thrust tau_d = M nu_d_dot + C(nu_d) nu_d + D(nu_d) nu_d of (17), v_d = 0.
 
         .. math:: F_{ud} = M_{\dot u}\dot u_d + X_u u_d + D_u u_d|u_d|,\quad
                   F_{vd} = M_{\dot u} u_d r_d,\quad
                   F_{rd} = M_{\dot r}\dot r_d + N_r r_d + D_r r_d|r_d|
         """
-        a = self._augment(t)
         P = self.parameters
         u_d, r_d = a["x_d"][:, 3], a["x_d"][:, 5]
         udot_d, rdot_d = a["nu_d_dot"][:, 0], a["nu_d_dot"][:, 2]

@@ -56,11 +56,11 @@ class FalconVehicle:
         self._full = FalconDynamics(parameters, dt, np.eye(3), method=method)
 
     def allocate(self, tau):
-        """U = B+ tau (11)."""
+        """u = B+ tau (11)."""
         return allocation.allocate(tau)
 
     def generalize(self, thrusts):
-        """Tau = B u."""
+        """tau = B u."""
         return allocation.generalize(thrusts)
 
     def thrust_dynamics(self) -> FalconDynamics:

@@ -1,14 +1,14 @@
 """Receding-horizon controllers on the SQP engine, and the auxiliary backstepping law."""
 
 from .base import (
-           OK,
-           RELAXED,
-           Command,
-           Controller,
-           SafeCommand,
-           StepStats,
-           SubproblemStats,
-           fallback,
+    OK,
+    RELAXED,
+    Command,
+    Controller,
+    SafeCommand,
+    StepStats,
+    SubproblemStats,
+    fallback,
 )
 from .bsc import BacksteppingController
 from .distributed import DMPC, MDMPC, RDMPC
@@ -16,6 +16,20 @@ from .nmpc import NMPC, centralized_ocp
 
 CONTROLLERS = ("bsc", "nmpc", "dmpc", "mdmpc", "rdmpc")
 
-__all__ = ["OK", "RELAXED", "Command", "Controller", "SafeCommand", "StepStats",
-           "SubproblemStats", "fallback", "BacksteppingController", "NMPC", "DMPC", "MDMPC",
-           "RDMPC", "CONTROLLERS", "centralized_ocp"]
+__all__ = [
+    "OK",
+    "RELAXED",
+    "Command",
+    "Controller",
+    "SafeCommand",
+    "StepStats",
+    "SubproblemStats",
+    "fallback",
+    "BacksteppingController",
+    "NMPC",
+    "DMPC",
+    "MDMPC",
+    "RDMPC",
+    "CONTROLLERS",
+    "centralized_ocp",
+]

@@ -228,16 +228,26 @@ class DMPC:
 
     def _safe_thrusts(self, t, x) -> np.ndarray:
         """The shifted assumed thrusts if still valid, else the auxiliary law (and re-init)."""
-        tau_hat = self.tau_hat
-        if tau_hat is not None:
-            thrusts = self.vehicle.allocate(tau_hat[0])
-            within = (np.abs(tau_hat) <= self.vehicle.force_limit * (1 + 1e-9)).all()
-            if self.safe.valid(thrusts) and within:
-                self._tau_hat_previous = tau_hat
-                self.tau_hat = shift(tau_hat)
-                return thrusts
+        thrusts = self._keep(self.tau_hat)
+        if thrusts is not None:
+            return thrusts
         self.tau_hat = None
         return self.safe.auxiliary(t, x)
+
+    def _keep(self, tau: np.ndarray | None) -> np.ndarray | None:
+        """Apply the stored sequence ``tau`` if it is within the bounds.
+
+        Returns its first thrusts and makes its shift the next assumed trajectory (16);
+        None if it is not usable.
+        """
+        if tau is None or not (np.abs(tau) <= self.vehicle.force_limit * (1 + 1e-9)).all():
+            return None
+        thrusts = self.vehicle.allocate(tau[0])
+        if not self.safe.valid(thrusts):
+            return None
+        self._tau_hat_previous = tau
+        self.tau_hat = shift(tau)
+        return thrusts
 
     def _resize(self, horizon: int) -> None:
         """Truncate or extend (repeating the last stage) the assumed thrusts to N stages."""
@@ -388,7 +398,7 @@ class RDMPC(MDMPC):
         i_max, horizon = self.i_max, self.current_horizon
         start = self.clock()
         t, x = measurement(t, x, self.vehicle.nx)
-        on_time = None if self.tau_hat is None else self.tau_hat.copy()
+        on_time = self.tau_hat  # the step replaces tau_hat, never changes it in place
         cmd = self._step(t, x, horizon, i_max)
         t_proc = self.clock() - start
         if t_proc > self.t_max and not self.apply_late:
@@ -405,13 +415,10 @@ class RDMPC(MDMPC):
         constraint (18d)-(20d), else the clipped auxiliary law.
         """
         h, c = self.last_contraction_terms
-        limit = self.vehicle.force_limit * (1 + 1e-9)
-        usable = (on_time is not None and np.all(np.abs(on_time) <= limit)
-                  and float(c @ on_time[0]) <= float(c @ h) + CONTRACTION_TOL * (1 + abs(c @ h)))
-        thrusts = self.vehicle.allocate(on_time[0]) if usable else None
-        if thrusts is not None and self.safe.valid(thrusts):
-            self._tau_hat_previous = on_time
-            self.tau_hat = shift(on_time)
-        else:  # the late solution, shifted, stays the next step's assumed trajectory
+        bound = float(c @ h)
+        contracts = (on_time is not None
+                     and float(c @ on_time[0]) <= bound + CONTRACTION_TOL * (1 + abs(bound)))
+        thrusts = self._keep(on_time) if contracts else None
+        if thrusts is None:  # the late solution, shifted, stays the next assumed trajectory
             thrusts = self.safe.auxiliary(t, x)
         return self.safe.command(thrusts, replace(stats, status=fallback("time_budget")))

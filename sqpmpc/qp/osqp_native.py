@@ -62,11 +62,41 @@ class OSQPSettings:
         return cls(**options)
 
 
+#: OSQP's infinity (``osqp.constant("OSQP_INFTY")``): bounds beyond it are clamped to it.
+OSQP_INFINITY = float(osqp.constant("OSQP_INFTY"))
+#: Methods of the compiled solver object under ``osqp.OSQP`` that the backends call.
+_COMPILED_METHODS = ("update_data_vec", "update_data_mat", "warm_start", "solve", "info",
+                     "solution")
+
+
+def compiled_solver(wrapper: Any) -> Any | None:
+    """The compiled solver object of a set-up ``osqp.OSQP``, or None if this osqp has none.
+
+    osqp's Python wrapper spends about 35 us per QP at n = 20 in update() and solve()
+    (an importlib lookup per bound, a namespace of every info field), more than the ADMM
+    iterations; calling the object it wraps makes the same calls without that cost.
+    """
+    solver = getattr(wrapper, "_solver", None)
+    return solver if all(hasattr(solver, name) for name in _COMPILED_METHODS) else None
+
+
+def osqp_solution(status_text: str, iterations: int, x: np.ndarray, y: np.ndarray) -> QPSolution:
+    """A :class:`QPSolution` from OSQP's status and iterate (copied: OSQP reuses them)."""
+    status = _STATUS.get(status_text, QPStatus.FAILED)
+    if status.usable and not np.isfinite(x).all():
+        status = QPStatus.FAILED
+    if not status.usable:
+        return QPSolution(None, None, status, int(iterations), status_text)
+    return QPSolution(x.copy(), y.copy(), status, int(iterations), status_text)
+
+
 class OSQPBackend:
     """OSQP through its native interface, with the sparsity pattern fixed at first use.
 
     ``H`` enters as its dense upper triangle and ``A = [I; G]`` with ``G`` dense, so a
-    later call with the same ``(n, m)`` only calls ``update(Px=, q=, Ax=, l=, u=)``.
+    later call with the same ``(n, m)`` only updates ``P``, ``q``, ``A``, ``l`` and ``u``.
+    ``direct`` (the default) makes those calls on the compiled solver object
+    (:func:`compiled_solver`); ``direct=False`` goes through osqp's Python wrapper.
     """
 
     name = "osqp"
@@ -74,19 +104,15 @@ class OSQPBackend:
     def __init__(self, settings: OSQPSettings | None = None, direct: bool = True) -> None:
         self.settings = settings or OSQPSettings()
         self.eps = self.settings.eps_abs
+        self.direct = bool(direct)
         self._solver: Any = None  # osqp.OSQP once set up
-        self._ext: Any = None  # its compiled solver object
+        self._compiled: Any = None  # the object it wraps, when ``direct``
         self._shape: tuple[int, int] | None = None
         self.setups = 0  #: how many times a workspace was set up (a test checks it stays 1)
         #: cumulative seconds in setup/update and in the ADMM solve (the profile's split)
         self.phase_time = {"update": 0.0, "solve": 0.0}
-        #: Call the compiled solver object under ``osqp.OSQP`` directly after setup. The
-        #: Python wrapper's update() and solve() cost about 35 us per QP at n = 20 (an
-        #: importlib lookup per bound, a namespace of every info field), more than the
-        #: ADMM iterations; the calls made are the wrapper's own (osqp 1.x).
-        self.direct = bool(direct)
 
-    def _setup(self, H, q, lb, ub, G, h, n, m) -> None:
+    def _setup(self, H, q, lower, upper, G, n, m) -> None:
         rows, cols = np.triu_indices(n)
         order = np.lexsort((rows, cols))  # CSC order: by column, then row
         self._triu = (rows[order], cols[order])
@@ -99,16 +125,10 @@ class OSQPBackend:
             a_rows[j * (m + 1) + 1:(j + 1) * (m + 1)] = n + np.arange(m)
         a_indptr = np.arange(0, n * (m + 1) + 1, m + 1)
         A = sp.csc_matrix((self._a_data(G, n, m), a_rows, a_indptr), shape=(n + m, n))
-        lower, upper = self._limits(lb, ub, h, m)
-        opts = asdict(self.settings)
         self._solver = osqp.OSQP()
         self._solver.setup(P=P, q=q, A=A, l=lower, u=upper, verbose=False, warm_starting=True,
-                           **opts)
-        ext = getattr(self._solver, "_solver", None)
-        usable = all(hasattr(ext, name) for name in ("update_data_vec", "update_data_mat",
-                                                       "warm_start", "solve", "info", "solution"))
-        self._ext = ext if self.direct and usable else None
-        self._infinity = float(osqp.constant("OSQP_INFTY"))
+                           **asdict(self.settings))
+        self._compiled = compiled_solver(self._solver) if self.direct else None
         self._zeros = np.zeros(n), np.zeros(n + m)
         self._shape = (n, m)
         self.setups += 1
@@ -131,56 +151,35 @@ class OSQPBackend:
         """Solve, setting up on first use and updating on every later call."""
         n = q.size
         m = 0 if G is None else G.shape[0]
-        if self._ext is not None and self._shape == (n, m):
-            return self._solve_direct(H, q, lb, ub, G, h, x0, y0, m)
-        try:
-            t0 = time.perf_counter()
-            if self._shape != (n, m):
-                self._setup(H, q, lb, ub, G, h, n, m)
-            else:
-                lower, upper = self._limits(lb, ub, h, m)
-                kwargs = {"Px": H[self._triu], "q": q, "l": lower, "u": upper}
-                if m:
-                    kwargs["Ax"] = self._a_data(G, n, m)
-                self._solver.update(**kwargs)
-            self._solver.warm_start(x=np.zeros(n) if x0 is None else x0,
-                                    y=np.zeros(n + m) if y0 is None else y0)
-            t1 = time.perf_counter()
-            res = self._solver.solve(raise_error=False)
-            self.phase_time["update"] += t1 - t0
-            self.phase_time["solve"] += time.perf_counter() - t1
-        except (ValueError, RuntimeError) as exc:
-            raise BackendError(f"OSQP failed: {exc}") from exc
-        status = _STATUS.get(res.info.status, QPStatus.FAILED)
-        x = res.x if status.usable and np.isfinite(res.x).all() else None
-        if x is None and status.usable:
-            status = QPStatus.FAILED
-        return QPSolution(x=x, y=res.y if x is not None else None, status=status,
-                          iterations=int(res.info.iter), message=res.info.status)
-
-    def _solve_direct(self, H, q, lb, ub, G, h, x0, y0, m) -> QPSolution:
-        """The same update, warm start and solve on the compiled solver object."""
-        ext, inf = self._ext, self._infinity
         lower, upper = self._limits(lb, ub, h, m)
         try:
             t0 = time.perf_counter()
-            ext.update_data_vec(q=q, l=np.maximum(lower, -inf), u=np.minimum(upper, inf))
-            ext.update_data_mat(P_x=H[self._triu], P_i=None,
-                                A_x=self._a_data(G, q.size, m) if m else None, A_i=None)
-            ext.warm_start(self._zeros[0] if x0 is None else x0,
-                           self._zeros[1] if y0 is None else y0)
+            if self._shape != (n, m):
+                self._setup(H, q, lower, upper, G, n, m)
+            else:
+                self._update(H[self._triu], q, lower, upper,
+                             self._a_data(G, n, m) if m else None)
+            solver = self._compiled or self._solver
+            solver.warm_start(self._zeros[0] if x0 is None else x0,
+                              self._zeros[1] if y0 is None else y0)
             t1 = time.perf_counter()
-            ext.solve()
+            if self._compiled is not None:
+                solver.solve()
+                info, x, y = solver.info, solver.solution.x, solver.solution.y
+            else:
+                res = solver.solve(raise_error=False)
+                info, x, y = res.info, res.x, res.y
             self.phase_time["update"] += t1 - t0
             self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP failed: {exc}") from exc
-        info = ext.info
-        status = _STATUS.get(info.status, QPStatus.FAILED)
-        x = ext.solution.x
-        if status.usable and not np.isfinite(x).all():
-            status = QPStatus.FAILED
-        if not status.usable:
-            return QPSolution(None, None, status, int(info.iter), info.status)
-        return QPSolution(x=x.copy(), y=ext.solution.y.copy(), status=status,
-                          iterations=int(info.iter), message=info.status)
+        return osqp_solution(info.status, info.iter, x, y)
+
+    def _update(self, Px, q, lower, upper, Ax) -> None:
+        if self._compiled is None:
+            data = {"Px": Px, "q": q, "l": lower, "u": upper}
+            self._solver.update(**data, **({} if Ax is None else {"Ax": Ax}))
+            return
+        self._compiled.update_data_vec(q=q, l=np.maximum(lower, -OSQP_INFINITY),
+                                       u=np.minimum(upper, OSQP_INFINITY))
+        self._compiled.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
