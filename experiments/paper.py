@@ -390,18 +390,21 @@ def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
                 parallel[key] = (
                     _per_update(R, case, N, c, "parallel") if c != "nmpc" else times[key]
                 )
-    wall = all(
-        times[f"{c} {CASES[case]} N={N}"] < times[f"nmpc {CASES[case]} N={N}"]
-        for case in CASES
-        for N in plan.horizons
-        for c in DISTRIBUTED
-    )
+    def below_nmpc(per_update: dict) -> bool:
+        """Every distributed controller below NMPC, in every case and horizon."""
+        return all(
+            per_update[f"{c} {CASES[case]} N={N}"] < per_update[f"nmpc {CASES[case]} N={N}"]
+            for case in CASES
+            for N in plan.horizons
+            for c in DISTRIBUTED
+        )
+
     claims.append(
         _claim(
             "distributed_faster_wallclock",
             "Each distributed implementation takes less time per update than NMPC (Fig. 5, "
             "wall clock).",
-            wall,
+            below_nmpc(times),
             {
                 "mean time per update (ms), subproblems in sequence": times,
                 "DMPC/mDMPC/rDMPC slowest subproblem per update (ms), "
@@ -411,18 +414,12 @@ def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
             "centralized problem, which is small (4N variables) for this engine.",
         )
     )
-    fl = all(
-        flops[f"{c} {CASES[case]} N={N}"] < flops[f"nmpc {CASES[case]} N={N}"]
-        for case in CASES
-        for N in plan.horizons
-        for c in DISTRIBUTED
-    )
     claims.append(
         _claim(
             "distributed_faster_flops",
             "Each distributed implementation needs fewer flops per update than NMPC (Fig. 5, "
             "flops model (10)).",
-            fl,
+            below_nmpc(flops),
             {
                 "mean flops per update, (10) with i_IP = sqrt(Nm) log(1/eps) and measured "
                 "i_SQP": flops
