@@ -25,9 +25,9 @@ from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import MDMPC, NMPC
 from sqpmpc.controllers.base import shift
 from sqpmpc.qp import available_backends
-from sqpmpc.results import atomic_write
 
 from .casadi_falcon import falcon_rhs
+from .results import atomic_write, summarize
 from .runs import RunConfig, run
 
 X0 = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -278,7 +278,7 @@ def _case_i(controller: str, N: int, steps: int, **options):
     """A Case I closed loop of Items 2 and 4; its summary's flops and RMSE columns."""
     r = run(RunConfig(controller=controller, trajectory="sine", horizon=N, steps=steps,
                       contraction=_CONTRACTION, **options))
-    s = r.summary()
+    s = summarize(r)
     columns = {
         "flops_measured": s["flops_measured_mean"],
         "flops_a_priori": s["flops_a_priori_mean"],
@@ -483,7 +483,7 @@ def mdmpc_hessians(steps: int, horizons) -> dict:
                 "sqp_iter_per_subproblem": float(np.mean([s.sqp_iter for s in subs])),
                 "max_sqp_iter": int(max(s.sqp_iter for s in subs)),
                 "admm_iter_per_qp_median": float(np.median(qp_per_sub)),
-                "position_rmse": r.summary()["position_rmse"],
+                "position_rmse": summarize(r)["position_rmse"],
             }
     return out
 
@@ -930,7 +930,7 @@ def _plot(r: dict, out: Path) -> None:
     import matplotlib.pyplot as plt
     import matplotlib.ticker as ticker
 
-    from sqpmpc.plotting import COLOURS, save_figure
+    from .plotting import COLOURS, save_figure
 
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     styles = {"nmpc condensed": "o-", "nmpc sparse": "s--", "mdmpc": "o-",

@@ -16,16 +16,17 @@ import numpy as np
 from tqdm import tqdm
 
 from sqpmpc.controllers.base import PRECLIP_TOL
-from sqpmpc.plotting import COLOURS, LABELS, save_figure
-from sqpmpc.results import atomic_write, write_result
-from sqpmpc.simulation import (
+from sqpmpc.simulation import SimulationResult
+
+from .plotting import COLOURS, LABELS, save_figure
+from .results import (
     CHATTER_FROM,
     CONVERGED_TOL,
     DIVERGED_TOL,
     FINAL_WINDOW,
-    SimulationResult,
+    atomic_write,
+    write_result,
 )
-
 from .runs import RunConfig, run
 
 CASES = {"sine": "Case I", "eight": "Case II"}
@@ -83,7 +84,7 @@ def settling_time(result: SimulationResult, tol: float = SETTLE_TOL) -> float:
 
 def final_error(result: SimulationResult) -> float:
     """Mean position error over the last 10 s (m), the convergence measure."""
-    return result.final_error()
+    return result.final_error(FINAL_WINDOW)
 
 
 def planned_runs(plan: Plan, base: RunConfig) -> list[tuple[str, str, RunConfig]]:
@@ -304,7 +305,7 @@ def draw_figures(study: Study, plan: Plan, budgets: dict, folder: Path) -> None:
         insets = [ax.inset_axes((0.5, 0.67, 0.48, 0.31)) for ax in axes]
         for c in ALL:
             r = R[("fig01-02_tracking", case, c)]
-            chatter = r.chatter()
+            chatter = r.chatter(CHATTER_FROM)
             label = f"{LABELS[c]} (chatter {chatter.max():.0f} N/step)"
             dashed = {"ls": "--"} if c == "rdmpc" else {}  # rDMPC may equal mDMPC exactly
             window = (r.t[:-1] >= zoom[0]) & (r.t[:-1] <= zoom[1])
@@ -662,7 +663,7 @@ def chatter_section(R, contraction: str) -> list[str]:
     chatter = {}
     for case in CASES:
         for c in ALL:
-            chatter[case, c] = R[("fig01-02_tracking", case, c)].chatter()
+            chatter[case, c] = R[("fig01-02_tracking", case, c)].chatter(CHATTER_FROM)
             v = chatter[case, c]
             lines.append(f"| {CASES[case]} | {LABELS[c]} | {v[0]:.1f} | {v[1]:.1f} | {v[2]:.1f} |")
     lines.append("")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from sqpmpc.controllers import CONTROLLERS, DMPC, MDMPC, NMPC, RDMPC, Backsteppi
 from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import InvalidParameterError, unknown_name
 from sqpmpc.qp import make_backend
-from sqpmpc.simulation import CyclicDisturbance, NoDisturbance, SimulationResult, simulate
+from sqpmpc.simulation import NoDisturbance, SimulationResult, simulate
 from sqpmpc.sqp import HESSIANS
 from sqpmpc.validation import as_array, positive_float, positive_int
 
@@ -26,6 +27,27 @@ MAX_HORIZON = 200
 #: Vehicles by name (``--vehicle``).
 VEHICLES: dict[str, type[FalconVehicle]] = {"falcon": FalconVehicle, "bluerov2": BlueROV2}
 MAX_PLANT_ERROR = 1.0
+
+
+class CyclicDisturbance:
+    """w(t) = [a_1 sin(w_1 t), a_2 cos(w_2 t), a_3 sin(w_3 t)] (N, N, N m), Section 5.3.
+
+    The paper's is ``a = (20, 30, 20)``, ``w = (1, 0.5, 0.2)`` rad/s; ``scale`` multiplies it.
+    """
+
+    name = "paper"
+
+    def __init__(self, scale: float = 1.0, amplitudes=(20.0, 30.0, 20.0),
+                 frequencies=(1.0, 0.5, 0.2)) -> None:
+        self.scale = positive_float(scale, "disturbance scale", allow_zero=True)
+        self.amplitudes = np.asarray(amplitudes, dtype=np.float64) * self.scale
+        self.frequencies = np.asarray(frequencies, dtype=np.float64)
+
+    def __call__(self, t: float) -> np.ndarray:
+        """w(t) (N, N, N m)."""
+        a, w = self.amplitudes, self.frequencies
+        return np.array([a[0] * math.sin(w[0] * t), a[1] * math.cos(w[1] * t),
+                         a[2] * math.sin(w[2] * t)])
 
 
 @dataclass(frozen=True)
@@ -179,12 +201,13 @@ def run(config: RunConfig, progress=None) -> SimulationResult:
         **config.extra,
     }
     return simulate(plant_step, controller, reference, np.asarray(config.initial_state, float),
-                    config.steps, config.dt, disturbance, meta, progress)
+                    config.steps, config.dt, channels=vehicle.channels, disturbance=disturbance,
+                    meta=meta, progress=progress)
 
 
 def run_and_write(config: RunConfig, out_dir: Path, plots: bool = True, progress=None) -> dict:
     """Run and write the result files into ``out_dir``; returns the summary."""
-    from sqpmpc.results import write_result
+    from .results import write_result
 
     return write_result(run(config, progress), Path(out_dir), plots=plots)
 

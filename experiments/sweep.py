@@ -30,17 +30,16 @@ import numpy as np
 from sqpmpc.controllers import CONTROLLERS
 from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import BackendError, InvalidParameterError, unknown_name
-from sqpmpc.results import atomic_write
-from sqpmpc.simulation import CONVERGED_TOL, FINAL_WINDOW
 from sqpmpc.validation import positive_float, positive_int
 
+from .results import CONVERGED_TOL, FINAL_WINDOW, atomic_write, summarize
 from .runs import RunConfig, run
 
 #: Columns that measure the machine, not the closed loop: they differ between reruns.
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p95", "solve_ms_max", "wall_s")
 ROWS_FILE = "rows.jsonl"
 CONNECT_TIMEOUT = "10s"  #: to an existing dask scheduler
-#: Convergence (below sqpmpc.simulation.CONVERGED_TOL) is judged over the last third of a
+#: Convergence (below experiments.results.CONVERGED_TOL) is judged over the last third of a
 #: run, at most its last FINAL_WINDOW s.
 
 
@@ -234,7 +233,7 @@ def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
         if result.stop_reason == "keyboard_interrupt":  # not finished: a rerun redoes it
             raise KeyboardInterrupt
         if trajectory_dir is not None:
-            from sqpmpc.results import write_result
+            from .results import write_result
 
             write_result(result, Path(trajectory_dir) / spec.run_id, plots=False)
         row.update(_metrics(result))
@@ -247,7 +246,7 @@ def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
 
 
 def _metrics(result) -> dict:
-    summary = result.summary()
+    summary = summarize(result)
     duration = float(result.t[-1] - result.t[0])
     window = min(FINAL_WINDOW, duration / 3.0)
     final = result.final_error(window)

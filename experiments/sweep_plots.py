@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sqpmpc.plotting import COLOURS, LABELS, save_figure  # noqa: E402
+from .plotting import COLOURS, LABELS, save_figure  # noqa: E402
 
 GRID = 41  #: points per axis of the (26) map
 

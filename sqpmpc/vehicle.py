@@ -23,6 +23,17 @@ class Subsystem:
     input: int  #: index into the generalized thrust
 
 
+@dataclass(frozen=True)
+class Channels:
+    """A vehicle's signal names, for result files and plots, and where its position is."""
+
+    states: tuple[str, ...]  #: one name per state
+    forces: tuple[str, ...]  #: one name per generalized thrust
+    thrusters: tuple[str, ...]  #: one name per thruster
+    position: tuple[int, ...]  #: the state indices of the position (m), for the tracking error
+    pose: tuple[int, ...]  #: the states whose reference the result files record
+
+
 class Vehicle(Protocol):
     """A vehicle with generalized thrusts allocated to thrusters.
 
@@ -37,6 +48,7 @@ class Vehicle(Protocol):
     dt: float  #: sampling period (s)
     thrust_limit: float  #: |u_i| <= thrust_limit (N)
     force_limit: float  #: |tau_j| <= force_limit in the distributed problems, (12) (N)
+    channels: Channels  #: signal names and the position's place in the state
 
     @property
     def subsystems(self) -> tuple[Subsystem, ...]:

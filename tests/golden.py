@@ -16,8 +16,8 @@ import io
 import sys
 from pathlib import Path
 
+from experiments.results import trajectory_csv
 from experiments.runs import RunConfig, run
-from sqpmpc.results import trajectory_csv
 
 FOLDER = Path(__file__).parent / "data" / "golden"
 CONTROLLERS = ("bsc", "nmpc", "dmpc", "mdmpc", "rdmpc")

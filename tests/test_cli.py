@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
-from sqpmpc.simulation import TRAJECTORY_COLUMNS
+from experiments.results import trajectory_columns
+from models.falcon import FalconVehicle
 
 
 def test_simulate_writes_the_result_contract(tmp_path, capsys):
@@ -34,7 +35,7 @@ def test_simulate_writes_the_result_contract(tmp_path, capsys):
         == 0
     )
     lines = (out / "trajectory.csv").read_text().splitlines()
-    assert lines[0] == ",".join(TRAJECTORY_COLUMNS)
+    assert lines[0] == ",".join(trajectory_columns(FalconVehicle().channels))
     rows = list(csv.reader(lines[1:]))
     assert len(rows) == 41
     assert all(cell == "" for cell in rows[-1][10:])  # the final state carries no command
@@ -191,7 +192,7 @@ def test_usage_errors_name_the_program_once(capsys):
 def test_result_files_respect_the_umask(umask, mode, tmp_path):
     import os
 
-    from sqpmpc.results import atomic_write
+    from experiments.results import atomic_write
 
     previous = os.umask(umask)
     try:

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from experiments.results import CONVERGED_TOL, summarize
 from experiments.runs import RunConfig, build_controller, run
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, kernels, step
 from models.trajectories import trajectory_by_name
@@ -10,7 +11,7 @@ from sqpmpc.controllers import DMPC, RDMPC
 from sqpmpc.controllers.base import shift
 from sqpmpc.errors import InvalidParameterError
 from sqpmpc.qp import OSQPBackend
-from sqpmpc.simulation import CONVERGED_TOL, simulate
+from sqpmpc.simulation import simulate
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def runs():
 
 def test_every_controller_converges_with_horizon_five(runs):
     for key, result in runs.items():
-        err = result.summary()["mean_position_error_last_10s"]
+        err = summarize(result)["mean_position_error_last_10s"]
         assert err < CONVERGED_TOL, f"{key}: mean error over the last 10 s {err:.4f} m"
 
 
@@ -37,7 +38,7 @@ def test_computed_commands_stay_within_the_limits_before_any_clipping(runs):
     for (controller, _), result in runs.items():
         assert np.all(np.isfinite(result.thrusts))
         assert result.preclip_excess.max() <= 1e-6, controller
-        assert result.summary()["clipped_steps"] == 0
+        assert summarize(result)["clipped_steps"] == 0
 
 
 def test_a_command_beyond_the_limits_is_recorded_and_not_applied():
@@ -46,13 +47,14 @@ def test_a_command_beyond_the_limits_is_recorded_and_not_applied():
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
     law = Backstepping(reference)
     result = simulate(lambda x, tau: step(x, tau), DMPC(vehicle, reference, 5, safe_law=law),
-                      reference, np.array([2.0, -2.0, 1.5, 0.0, 0.0, 0.0]), 40, 0.1)
+                      reference, np.array([2.0, -2.0, 1.5, 0.0, 0.0, 0.0]), 40, 0.1,
+                      channels=vehicle.channels)
     excessive = result.preclip_excess > 1e-6
     assert excessive.any()  # the accounting sees it
     assert all(s.startswith("fallback:")
                for s, e in zip(result.status, excessive, strict=True) if e)
     assert np.max(np.abs(result.thrusts)) <= 500.0  # and the safe command was applied
-    assert result.summary()["max_preclip_excess"] == pytest.approx(result.preclip_excess.max())
+    assert summarize(result)["max_preclip_excess"] == pytest.approx(result.preclip_excess.max())
 
 
 @pytest.mark.parametrize("trajectory", ["sine", "eight"])
@@ -113,7 +115,7 @@ def test_dmpc_assumed_trajectories_are_the_shifted_solutions():
 
 def test_dmpc_with_delayed_neighbours_tracks():
     result = run(RunConfig(controller="dmpc", trajectory="sine", delayed_neighbours=True))
-    assert result.summary()["mean_position_error_last_10s"] < CONVERGED_TOL
+    assert summarize(result)["mean_position_error_last_10s"] < CONVERGED_TOL
 
 
 class FakeClock:
@@ -184,7 +186,7 @@ def test_rdmpc_with_a_binding_budget_adapts_and_converges():
     caps = [s.extra["i_sqp_max"] for s in result.stats]
     assert caps[0] == 500 and min(caps) < 500
     assert np.all(np.diff(caps[:40]) <= 0)
-    assert result.summary()["mean_position_error_last_10s"] < CONVERGED_TOL
+    assert summarize(result)["mean_position_error_last_10s"] < CONVERGED_TOL
 
 
 def test_concurrent_subproblems_refuse_a_shared_backend_instance():

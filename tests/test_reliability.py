@@ -7,13 +7,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from experiments.results import summarize, trajectory_csv
 from experiments.runs import RunConfig, run
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import MDMPC, NMPC, RDMPC
 from sqpmpc.errors import BackendError
 from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
-from sqpmpc.results import trajectory_csv
 from sqpmpc.simulation import simulate
 
 
@@ -60,6 +60,7 @@ def _loop(controller, trajectory="eight", steps=80):
         np.array([0.5, 0, 0, 0, 0, 0.0]),
         steps,
         0.1,
+        channels=FalconVehicle().channels,
     )
 
 
@@ -81,8 +82,8 @@ def test_faulty_backend_gives_valid_commands_and_counts_faults(mode, kind):
     assert np.all(np.isfinite(result.x))
     fallbacks = [s for s in result.status if s.startswith("fallback:")]
     assert fallbacks, "a fault must be recorded in the step's status"
-    assert result.summary()["fallbacks"]
-    assert result.summary()["mean_position_error_last_10s"] < 0.5  # still tracking
+    assert summarize(result)["fallbacks"]
+    assert summarize(result)["mean_position_error_last_10s"] < 0.5  # still tracking
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -148,15 +149,16 @@ def test_an_overrun_time_budget_applies_the_safe_command_and_is_counted():
     ctrl = RDMPC(vehicle, reference, law, 5, slow, t_max=0.1, delta_i1=200, clock=slow.clock,
                  stop_at_deadline=False)
     result = simulate(
-        lambda x, tau: step(x, tau), ctrl, reference, np.array([0.5, 0, 0, 0, 0, 0.0]), 60, 0.1
+        lambda x, tau: step(x, tau), ctrl, reference, np.array([0.5, 0, 0, 0, 0, 0.0]), 60, 0.1,
+        channels=vehicle.channels,
     )
     late = [s for s in result.stats if s.extra["t_proc_ms"] > 100.0]
     assert late and all(s.status == "fallback:time_budget" for s in late)
-    assert result.summary()["fallbacks"]["time_budget"] == len(late)
+    assert summarize(result)["fallbacks"]["time_budget"] == len(late)
     _assert_safe(result)
     # The cap fell to 1 and the steps fit the budget again (one QP per subproblem).
     assert ctrl.i_max == 1 and all(s in ("ok", "relaxed") for s in result.status[-20:])
-    assert result.summary()["mean_position_error_last_10s"] < 0.5
+    assert summarize(result)["mean_position_error_last_10s"] < 0.5
 
 
 def test_a_late_step_applies_what_was_ready_on_time():
@@ -209,7 +211,7 @@ def test_nan_from_the_model_gives_the_safe_command():
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
     result = _loop(NMPC(vehicle, reference, 5, safe_law=Backstepping(reference)))
     assert vehicle.model.faults > 0
-    assert result.summary()["fallbacks"].get("numerical_error", 0) > 0
+    assert summarize(result)["fallbacks"].get("numerical_error", 0) > 0
     _assert_safe(result)
 
 

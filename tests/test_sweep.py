@@ -177,6 +177,7 @@ def test_where_theorem_3_condition_holds_the_law_stays_within_tau_max():
         x0,
         300,
         0.1,
+        channels=FalconVehicle().channels,
     )
     h = np.array([law.law(t, x) for t, x in zip(result.t, result.x, strict=True)])
     assert np.max(np.abs(h)) <= TAU_MAX

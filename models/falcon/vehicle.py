@@ -6,7 +6,7 @@ import numpy as np
 
 from sqpmpc.errors import InvalidParameterError, unknown_name
 from sqpmpc.validation import positive_float, weight_matrix
-from sqpmpc.vehicle import Subsystem
+from sqpmpc.vehicle import Channels, Subsystem
 
 from . import allocation, kernels
 from .dynamics import METHODS, FalconDynamics
@@ -85,6 +85,11 @@ class FalconVehicle:
         self._theta = parameters.as_array()
         self._method = METHODS[method]
         self._full = FalconDynamics(parameters, dt, np.eye(3), method=method)
+        #: the columns of trajectory.csv: position and heading, body velocities, (5)'s thrusts
+        self.channels = Channels(
+            states=("x", "y", "psi", "u", "v", "r"), forces=("Fu", "Fv", "Fr"),
+            thrusters=tuple(f"T{i + 1}" for i in range(self.n_thrusters)),
+            position=(0, 1), pose=(0, 1, 2))
 
     def allocate(self, tau):
         """u = B+ tau (11)."""

@@ -29,23 +29,27 @@ def save_figure(fig, path_without_suffix: Path, formats=("png",)) -> None:
 
 
 def save_run_plots(result, out_dir: Path) -> None:
-    """path.png (path against the reference) and thrusts.png (four thrusts with limits)."""
+    """path.png (path against the reference) and thrusts.png (each thrust, with its limit)."""
     name = str(result.meta.get("controller", "run"))
+    channels = result.channels
+    east, north = channels.position[:2]  # the plane of the path
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(result.x_d[:, 0], result.x_d[:, 1], color="black", lw=1.2, label="REF")
-    ax.plot(result.x[:, 0], result.x[:, 1], color=COLOURS.get(name, "tab:orange"), lw=1.2,
+    ax.plot(result.x_d[:, east], result.x_d[:, north], color="black", lw=1.2, label="REF")
+    ax.plot(result.x[:, east], result.x[:, north], color=COLOURS.get(name, "tab:orange"), lw=1.2,
             label=LABELS.get(name, name))
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel(f"{channels.states[east]} (m)")
+    ax.set_ylabel(f"{channels.states[north]} (m)")
     ax.axis("equal")
     ax.legend()
     save_figure(fig, Path(out_dir) / "path")
-    fig, axes = plt.subplots(result.thrusts.shape[1] or 1, 1, figsize=(6, 6), sharex=True)
-    limit = result.meta.get("thrust_limit", 500.0)
-    for i, ax in enumerate(axes):
+    thrusters = result.channels.thrusters
+    fig, axes = plt.subplots(len(thrusters), 1, figsize=(6, 6), sharex=True, squeeze=False)
+    limit = result.meta.get("thrust_limit")  # (N), when the run recorded it
+    for i, ax in enumerate(axes[:, 0]):
         ax.plot(result.t[:-1], result.thrusts[:, i], color=COLOURS.get(name, "tab:orange"), lw=1)
-        ax.axhline(limit, color="grey", ls="--", lw=0.8)
-        ax.axhline(-limit, color="grey", ls="--", lw=0.8)
-        ax.set_ylabel(f"T{i + 1} (N)")
-    axes[-1].set_xlabel("t (s)")
+        if limit is not None:
+            ax.axhline(limit, color="grey", ls="--", lw=0.8)
+            ax.axhline(-limit, color="grey", ls="--", lw=0.8)
+        ax.set_ylabel(f"{thrusters[i]} (N)")
+    axes[-1, 0].set_xlabel("t (s)")
     save_figure(fig, Path(out_dir) / "thrusts")

@@ -1,0 +1,213 @@
+"""Result files of a closed-loop run: trajectory.csv, summary.json and plots, written atomically.
+
+Each file is written to a temporary name in the same folder and renamed into place, so an
+interrupted run never leaves a file that looks complete. The columns take their names from
+the vehicle (:class:`sqpmpc.vehicle.Channels`).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from sqpmpc import __version__
+from sqpmpc.controllers.base import PRECLIP_TOL
+from sqpmpc.simulation import SimulationResult
+from sqpmpc.vehicle import Channels
+
+#: A run converged if its mean position error over the last FINAL_WINDOW is below this (m).
+CONVERGED_TOL = 0.05
+#: A run diverged if that error exceeds this (m), or if the state became non-finite.
+DIVERGED_TOL = 0.5
+#: Window at the end of the run for the two criteria (s).
+FINAL_WINDOW = 10.0
+#: Chatter is measured after this time (s), once the start-up transient is over.
+CHATTER_FROM = 5.0
+#: The columns of trajectory.csv after the vehicle's signals.
+STEP_COLUMNS = ("solve_ms", "sqp_iter", "qp_iter", "status", "preclip_excess")
+
+
+def trajectory_columns(channels: Channels) -> list[str]:
+    """The header of trajectory.csv: time, states, pose references, forces, thrusts, step."""
+    return ["t", *channels.states, *(f"{channels.states[i]}_d" for i in channels.pose),
+            *channels.forces, *channels.thrusters, *STEP_COLUMNS]
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from colleagues
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode() if isinstance(data, str) else data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def trajectory_csv(result: SimulationResult) -> str:
+    """The rows of trajectory.csv: k = 0..K.
+
+    Row K holds the final state, for which no command was computed: its command,
+    timing, status and pre-clip columns are empty.
+    """
+    channels = result.channels
+    pose = list(channels.pose)
+    n_empty = len(channels.forces) + len(channels.thrusters) + len(STEP_COLUMNS)
+    out = io.StringIO()
+    out.write(",".join(trajectory_columns(channels)) + "\n")
+    for k in range(result.t.size):
+        row = [result.t[k], *result.x[k], *result.x_d[k, pose]]
+        cells = [repr(float(v)) for v in row]
+        if k < result.steps:
+            cmd = [*result.tau[k], *result.thrusts[k]]
+            cells += [repr(float(v)) for v in cmd]
+            cells += [repr(float(result.solve_ms[k])), str(int(result.sqp_iter[k])),
+                      str(int(result.qp_iter[k])), result.status[k],
+                      repr(float(result.stats[k].preclip_excess))]
+        else:  # the final state: no command was computed for it
+            cells += [""] * n_empty
+        out.write(",".join(cells) + "\n")
+    return out.getvalue()
+
+
+def subproblems_csv(result: SimulationResult) -> str | None:
+    """Per-step, per-subproblem statistics and controller extras (rDMPC's i_SQP,max, N)."""
+    names = [s.name for s in result.stats[0].subproblems] if result.stats else []
+    extras = sorted({key for s in result.stats for key in s.extra})
+    if not names and not extras:
+        return None
+    header = ["k"]
+    for n in names:
+        header += [f"{n}_solve_ms", f"{n}_sqp_iter", f"{n}_qp_iter", f"{n}_sqp_status",
+                   f"{n}_relaxed"]
+    header += extras + ["flops_measured", "flops_a_priori"]
+    out = io.StringIO()
+    out.write(",".join(header) + "\n")
+    for k, s in enumerate(result.stats):
+        cells = [str(k)]
+        subs = {sub.name: sub for sub in s.subproblems}
+        for n in names:
+            sub = subs.get(n)
+            cells += ([repr(sub.solve_ms), str(sub.sqp_iter), str(sub.qp_iter), sub.sqp_status,
+                       str(int(sub.relaxed))] if sub else [""] * 5)
+        cells += [repr(float(s.extra[e])) if e in s.extra else "" for e in extras]
+        cells += [repr(float(s.flops_measured)), repr(float(s.flops_a_priori))]
+        out.write(",".join(cells) + "\n")
+    return out.getvalue()
+
+
+def write_result(result: SimulationResult, out_dir: Path, plots: bool = True) -> dict:
+    """Write trajectory.csv, subproblems.csv, summary.json and PNG plots; returns the summary."""
+    out_dir = Path(out_dir)
+    atomic_write(out_dir / "trajectory.csv", trajectory_csv(result))
+    subs = subproblems_csv(result)
+    if subs is not None:
+        atomic_write(out_dir / "subproblems.csv", subs)
+    summary = summarize(result)
+    if plots:
+        from .plotting import save_run_plots
+
+        save_run_plots(result, out_dir)
+    # summary.json last: its presence marks a finished run.
+    atomic_write(out_dir / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
+    return summary
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    return obj
+
+
+def summarize(result: SimulationResult) -> dict:
+    """The fields of summary.json."""
+    err = result.position_error()
+    finite = bool(np.all(np.isfinite(result.x)))
+    dt = float(result.meta.get("dt", result.t[1] - result.t[0] if result.t.size > 1 else 0.0))
+    last = result.final_error(FINAL_WINDOW)
+    ms = result.solve_ms if result.solve_ms.size else np.zeros(1)
+    counts = Counter(result.status)
+    fallbacks = {s.split(":", 1)[1]: n for s, n in counts.items() if s.startswith("fallback:")}
+    preclip = result.preclip_excess
+    summary = {
+        **result.meta,
+        "steps": int(result.steps),
+        "dt": dt,
+        "position_rmse": float(np.sqrt(np.mean(err**2))) if finite else math.inf,
+        "final_position_error": float(err[-1]) if finite else math.inf,
+        "mean_position_error_last_10s": last,
+        "max_abs_thrust": float(np.max(np.abs(result.thrusts))) if result.steps else 0.0,
+        "max_abs_force": ([float(v) for v in np.max(np.abs(result.tau), axis=0)]
+                          if result.steps else []),
+        "chatter_per_step": [float(v) for v in result.chatter(CHATTER_FROM)],
+        "clipped_steps": int(np.sum(preclip > PRECLIP_TOL)),
+        "max_preclip_excess": float(np.max(preclip, initial=0.0)),
+        "solve_ms": {"mean": float(np.mean(ms)), "median": float(np.median(ms)),
+                     "p95": float(np.percentile(ms, 95)), "max": float(np.max(ms))},
+        "sqp_iter_total": int(np.sum(result.sqp_iter)),
+        "qp_iter_total": int(np.sum(result.qp_iter)),
+        "flops_measured_mean": float(np.mean([s.flops_measured for s in result.stats] or [0.0])),
+        "flops_a_priori_mean": float(np.mean([s.flops_a_priori for s in result.stats] or [0.0])),
+        "converged": bool(finite and last < CONVERGED_TOL),
+        "diverged": bool((not finite) or last > DIVERGED_TOL),
+        "status_counts": dict(counts),
+        "fallbacks": fallbacks,
+        "relaxed_steps": int(counts.get("relaxed", 0)),
+        "interrupted": result.interrupted,
+        "stop_reason": result.stop_reason,
+        "version": __version__,
+    }
+    subproblems = _subproblem_summary(result)
+    if subproblems:
+        summary["subproblems"] = subproblems
+    for key in sorted({k for s in result.stats for k in s.extra}):
+        values = np.array([s.extra.get(key, np.nan) for s in result.stats])
+        summary[f"{key}_mean"] = float(np.nanmean(values))
+        summary[f"{key}_max"] = float(np.nanmax(values))
+        summary[f"{key}_min"] = float(np.nanmin(values))
+    return summary
+
+
+def _subproblem_summary(result: SimulationResult) -> dict:
+    by_name: dict[str, list] = {}
+    for s in result.stats:
+        for sub in s.subproblems:
+            by_name.setdefault(sub.name, []).append(sub)
+    return {
+        name: {"solve_ms_mean": float(np.mean([s.solve_ms for s in subs])),
+               "solve_ms_median": float(np.median([s.solve_ms for s in subs])),
+               "sqp_iter_mean": float(np.mean([s.sqp_iter for s in subs])),
+               "qp_iter_mean": float(np.mean([s.qp_iter for s in subs])),
+               "flops_measured_mean": float(np.mean([s.flops_measured for s in subs])),
+               "relaxed": int(sum(s.relaxed for s in subs))}
+        for name, subs in by_name.items()
+    }
