@@ -11,7 +11,8 @@ import numpy as np
 
 from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import InvalidParameterError, SQPMPCError
-from sqpmpc.sqp import FORMULATIONS, HESSIANS
+from sqpmpc.iteration_qp import FORMULATIONS
+from sqpmpc.sqp import HESSIANS
 
 EXIT_USAGE = 2
 

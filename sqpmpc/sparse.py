@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, replace
-from typing import Any
 
 import numpy as np
 import osqp
@@ -26,8 +25,8 @@ import scipy.sparse as sp
 from numba import njit
 
 from .errors import BackendError
-from .qp.base import QPSolution
-from .qp.osqp_native import OSQP_INFINITY, OSQPSettings, compiled_solver, osqp_solution
+from .qp.base import QPSolution, stationarity
+from .qp.osqp_native import OSQP_INFINITY, OSQPSettings, osqp_solution
 
 
 @njit(cache=True, nogil=True)
@@ -94,6 +93,7 @@ class SparseStructure:
     def __init__(self, N: int, nx: int, nu: int, n_general: int, W: np.ndarray,
                  R: np.ndarray, scale: np.ndarray) -> None:
         self.N, self.nx, self.nu, self.m = N, nx, nu, n_general
+        self.W, self.R, self.scale = W, R, scale  #: stage weights, input weight, input scale
         width = nu + nx
         self.n = N * width
         self.n_rows = N * nx + N * nu + n_general
@@ -148,15 +148,20 @@ class SparseStructure:
         return np.concatenate(rows), np.concatenate(cols)
 
 
-class SparseOSQP:
-    """Native OSQP on the multiple-shooting QP: P set once, A's values updated each QP."""
+class SparseQP:
+    """The sparse QP on native OSQP: P set once, A's values updated each QP.
+
+    An :class:`sqpmpc.iteration_qp.IterationQP`; it answers in the condensed QP's terms
+    (the scaled input steps and their duals), so the SQP loop cannot tell the two apart.
+    """
+
+    formulation = "sparse"
 
     def __init__(self, structure: SparseStructure, settings: OSQPSettings | None = None) -> None:
         st = structure
         self.structure = st
         self.settings = settings or OSQPSettings()
-        self._wrapper: Any = None  # osqp.OSQP once set up; it owns the compiled solver
-        self._solver: Any = None
+        self._solver: osqp.OSQP | None = None
         self._y: np.ndarray | None = None  #: dual warm start, the last usable QP's
         self.phase_time = {"update": 0.0, "solve": 0.0}  #: cumulative seconds
         # Row bounds, [dynamics (0), input bounds, general rows]: only the last two change.
@@ -168,51 +173,57 @@ class SparseOSQP:
         self._lower[self._general] = -OSQP_INFINITY
         self._zeros = np.zeros(st.n), np.zeros(st.n_rows)
 
-    def solve(self, q, values, lbs, ubs, Gs, h, first_rows=None) -> QPSolution:
+    def terms(self, X, A, B, U, x_ref, u_ref, params):
+        """``(J, gradient in U, (q, constraint values))`` by :func:`sparse_terms`."""
+        st = self.structure
+        J, grad, q, values = sparse_terms(X, A, B, U, x_ref, u_ref, st.W, st.R, st.scale)
+        return J, grad, (q, values)
+
+    def sensitivity(self, A, B) -> np.ndarray:
+        """``A_0``: the shift ``A_0 dx0`` enters as the first dynamics rows."""
+        return A[0].copy()
+
+    def solve(self, data, grad, lbs, ubs, Gs, h, x0_shift=None) -> QPSolution:
         """Solve one QP, in the condensed QP's terms.
 
-        ``first_rows`` (nx,) fixes the first dynamics rows at ``A_0 dx_0`` (RTI feedback);
-        otherwise they are zero.
-
-        ``x`` of the result holds the N nu scaled input steps and ``y`` the duals of the
-        input bounds and general rows, as the condensed QP returns them.
+        ``x0_shift`` (nx,) fixes the first dynamics rows at ``A_0 dx_0`` (RTI feedback);
+        otherwise they are zero. The gradient is in ``data``'s q already.
         """
         st = self.structure
+        q, values = data
         Ax = (values if Gs is None else np.concatenate([values, Gs.ravel()]))[st.to_csc]
         lower, upper = self._lower, self._upper
         nx = st.nx
-        lower[:nx] = upper[:nx] = 0.0 if first_rows is None else first_rows
+        lower[:nx] = upper[:nx] = 0.0 if x0_shift is None else x0_shift
         np.clip(lbs, -OSQP_INFINITY, OSQP_INFINITY, out=lower[self._inputs])
         np.clip(ubs, -OSQP_INFINITY, OSQP_INFINITY, out=upper[self._inputs])
         if st.m:
             np.clip(h, -OSQP_INFINITY, OSQP_INFINITY, out=upper[self._general])
         try:
             t0 = time.perf_counter()
-            if self._solver is None:
-                self._setup()
-            self._solver.update_data_vec(q=q, l=lower, u=upper)
-            self._solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
-            self._solver.warm_start(self._zeros[0], self._zeros[1] if self._y is None else self._y)
+            solver = self._solver or self._setup()
+            solver.update(q=q, l=lower, u=upper, Ax=Ax)
+            solver.warm_start(x=self._zeros[0], y=self._zeros[1] if self._y is None else self._y)
             t1 = time.perf_counter()
-            self._solver.solve()
+            result = solver.solve(raise_error=False)
             self.phase_time["update"] += t1 - t0
             self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP (sparse) failed: {exc}") from exc
-        info, solution = self._solver.info, self._solver.solution
-        full = osqp_solution(info.status, info.iter, solution.x, solution.y)
+        full = osqp_solution(result.info.status, result.info.iter, result.x, result.y)
         if full.x is None or full.y is None:
             return full
         self._y = full.y
         return replace(full, x=full.x[st.input_columns], y=full.y[self._n_dyn:])
 
-    def _setup(self) -> None:
+    def stationarity(self, gs, y, Gs, data, dz) -> np.ndarray:
+        """From the duals of the input bounds and general rows (OSQP always gives them)."""
+        return stationarity(gs, y, Gs)
+
+    def _setup(self) -> osqp.OSQP:
         P, A, lower, upper = self.structure.neutral()
-        wrapper = osqp.OSQP()
-        wrapper.setup(P=P, q=np.zeros(P.shape[0]), A=A, l=lower, u=upper, verbose=False,
-                      warm_starting=True, **asdict(self.settings))
-        solver = compiled_solver(wrapper)
-        if solver is None:
-            raise BackendError("the sparse formulation needs osqp 1.x (its compiled solver "
-                               "object); install osqp>=1,<2")
-        self._wrapper, self._solver = wrapper, solver
+        solver = osqp.OSQP()
+        solver.setup(P=P, q=np.zeros(P.shape[0]), A=A, l=lower, u=upper, verbose=False,
+                     warm_starting=True, **asdict(self.settings))
+        self._solver = solver
+        return solver

@@ -19,9 +19,10 @@ from .compiled import CompiledSQP, c_api_reason, compiled_unavailable
 from .dynamics import CompiledDynamics, CompiledKernels
 from .errors import DimensionError, InvalidParameterError, unknown_name
 from .flops import sqp_flops
+from .iteration_qp import IterationQP, choose_formulation, make_iteration_qp
 from .ocp import OCP
 from .qp import OSQPBackend, QPBackend, make_backend
-from .sparse import SparseOSQP, SparseStructure, sparse_terms
+from .sparse import SparseStructure
 from .validation import positive_float, positive_int
 
 #: Largest half bound range used to scale an input; wider ranges leave it unscaled.
@@ -157,17 +158,6 @@ class SQPResult:
         return int(sum(i for i in self.qp_iterations if i is not None))
 
 
-#: Formulations of the QP of each SQP iteration.
-FORMULATIONS = ("condensed", "sparse", "auto")
-#: ``auto`` takes the sparse QP from this horizon on, for problems with at least
-#: SPARSE_MIN_INPUTS inputs a stage. Measured by `sqpmpc bench` (horizon scaling): the
-#: Falcon NMPC (4 inputs) crosses over between N = 10 and 20 (at N = 12, 0.41 ms sparse
-#: against 0.49 ms condensed); the one-input subproblems of the distributed controllers
-#: are faster condensed at every N up to 80.
-SPARSE_FROM_HORIZON = 12
-SPARSE_MIN_INPUTS = 2
-
-
 @dataclass
 class _SolveData:
     """The validated data of one solve."""
@@ -187,21 +177,6 @@ class _SolveData:
         return (self.x0, self.x_ref, self.u_ref, self.params, self.G, self.g, self.U)
 
 
-def choose_formulation(formulation: str, horizon: int, n_inputs: int, backend: QPBackend) -> str:
-    """``condensed`` or ``sparse``; ``auto`` picks by problem size on native OSQP."""
-    if formulation not in FORMULATIONS:
-        raise unknown_name("QP formulation", formulation, FORMULATIONS)
-    native = isinstance(backend, OSQPBackend)
-    if formulation == "auto":
-        large = horizon >= SPARSE_FROM_HORIZON and n_inputs >= SPARSE_MIN_INPUTS
-        return "sparse" if native and large else "condensed"
-    if formulation == "sparse" and not native:
-        raise InvalidParameterError(
-            f"the sparse formulation runs on native OSQP, got backend {backend.name!r}; "
-            "pass backend='osqp' or formulation='condensed'")
-    return formulation
-
-
 #: Hessians of the QPs: Gauss-Newton, or the exact Lagrangian Hessian made positive
 #: definite (``exact`` is ``exact-mirror``, chosen by measurement: docs/engine.md).
 HESSIANS = ("gauss-newton", "exact", "exact-mirror", "exact-project")
@@ -209,6 +184,36 @@ _HESSIAN_CODES = {"gauss-newton": kernel.GAUSS_NEWTON, "exact": kernel.EXACT_MIR
                   "exact-mirror": kernel.EXACT_MIRROR, "exact-project": kernel.EXACT_PROJECT}
 #: ``compiled`` choices: ``auto`` takes the compiled path where it can run.
 COMPILED = ("auto", True, False)
+
+
+@dataclass
+class _Loop:
+    """Where the Python SQP loop stands: the iterate, its linearization and how it ends."""
+
+    U: np.ndarray  #: the iterate, feasible for the bounds
+    feasible: bool  #: whether U meets the general rows
+    Gs: np.ndarray | None  #: the general rows in the scaled inputs
+    X: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: states under U
+    J: float = np.inf  #: cost at U
+    grad: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: its gradient in U
+    qp_data: object = None  #: the formulation's QP data at U
+    y: np.ndarray | None = None  #: the last usable QP's duals
+    qp_iters: list[int | None] = field(default_factory=list)  #: one entry per QP
+    kkt: float = np.inf
+    step: float = 0.0  #: the last QP step, max |dz|
+    alpha: float = 1.0  #: the last step length
+    slope: float = 0.0  #: the last directional derivative grad . d
+    status: SQPStatus | None = None  #: None while the loop goes on
+    detail: int = 0  #: which test ended it (kernel.STEP_SMALL, ...)
+    message: str = ""  #: set where the reason needs more than :func:`_message`
+
+    def end(self, status: SQPStatus, detail: int = 0, message: str = "") -> None:
+        """Stop the loop with ``status``."""
+        self.status, self.detail, self.message = status, detail, message
+
+
+#: Phases of the Python loop's timings (SQPResult.timings).
+_PYTHON_PHASES = ("linearize", "condense", "qp", "line_search")
 
 
 def _float_array(value, name: str) -> np.ndarray:
@@ -263,7 +268,8 @@ class SQPSolver:
     formulation : str
         QP of each iteration: ``condensed`` (dense, N nu variables), ``sparse`` (states
         kept as variables, banded; native OSQP only, see :mod:`sqpmpc.sparse`) or
-        ``auto`` (sparse for large problems, see :data:`SPARSE_FROM_HORIZON`).
+        ``auto`` (sparse for large problems, see
+        :data:`sqpmpc.iteration_qp.SPARSE_FROM_HORIZON`).
     hessian : str
         ``gauss-newton`` or ``exact`` (see :data:`HESSIANS`); exact needs the condensed
         formulation and a model with second-order kernels.
@@ -291,31 +297,25 @@ class SQPSolver:
         # bound in name only), leaves an input unscaled
         self.scale = np.where(np.isfinite(span) & (span > 0) & (span <= SCALE_LIMIT), span,
                               1.0)
-        self._scale_outer = np.outer(self.scale, self.scale)
         self._W = np.ascontiguousarray(ocp.stage_weights)
         self._R = np.ascontiguousarray(ocp.R)
-        self._duals: np.ndarray | None = None
-        if hessian != "gauss-newton" and formulation == "auto":
-            formulation = "condensed"
-        self.formulation = choose_formulation(formulation, ocp.horizon, ocp.nu, self.backend)
+        self.formulation = choose_formulation(formulation, ocp.horizon, ocp.nu, self.backend,
+                                              hessian)
         self._kernels = self._model_kernels(hessian)
         self._loop_settings = np.array([
             self.settings.kkt_tol, self.settings.step_tol, self.settings.armijo,
             self.settings.backtrack, self.settings.min_alpha, DECREASE_RTOL,
             2.0 * float(np.linalg.eigvalsh(self._R).min()) * float(self.scale.min()) ** 2])
-        structure = None
-        if self.formulation == "sparse":
-            if hessian != "gauss-newton":
-                raise InvalidParameterError("the exact Hessian needs formulation='condensed', "
-                                            "got 'sparse'")
-            structure = SparseStructure(ocp.horizon, ocp.nx, ocp.nu, ocp.n_general, self._W,
-                                        self._R, self.scale)
+        structure = (SparseStructure(ocp.horizon, ocp.nx, ocp.nu, ocp.n_general, self._W,
+                                     self._R, self.scale)
+                     if self.formulation == "sparse" else None)
         self._compiled = self._compiled_path(compiled, structure)
-        self._sparse: SparseOSQP | None = None
-        if structure is not None and self._compiled is None:
-            assert isinstance(self.backend, OSQPBackend)  # choose_formulation checked it
-            self._sparse = SparseOSQP(structure, self.backend.settings)
-        self._qp_solver = self._sparse or self.backend
+        #: the Python loop's QP; the compiled path keeps its own on OSQP's C API
+        self._qp: IterationQP | None = None
+        if self._compiled is None:
+            self._qp = make_iteration_qp(self.formulation, self.backend, structure, dict(
+                W=self._W, R=self._R, scale=self.scale, hessian=_HESSIAN_CODES[hessian],
+                eigen_floor=self._loop_settings[kernel.EIGEN_FLOOR], kernels=self._kernels))
         self._rti: dict | None = None
         N, nu = ocp.horizon, ocp.nu
         #: read-only defaults of a solve: u_ref, params, G and g without rows
@@ -455,91 +455,100 @@ class SQPSolver:
     def _solve_python(self, d: _SolveData, max_iter: int, t_start: float,
                       deadline: float | None = None) -> SQPResult:
         """The SQP loop in Python (any backend); :func:`sqpmpc.kernel.sqp_loop` mirrors it."""
-        ocp, s = self.ocp, self.settings
-        N, nu = ocp.horizon, ocp.nu
-        lb, ub, scale = ocp.lb, ocp.ub, self.scale
-        x0, U, params, x_ref, u_ref = d.x0, d.U, d.params, d.x_ref, d.u_ref
-        G = d.G if d.G.shape[0] else None
-        g = d.g
-        feasible = G is None or bool((G @ U.ravel() <= g + FEASIBILITY_TOL * (1 + np.abs(g))).all())
-        self._phase = dict.fromkeys(("linearize", "condense", "qp", "line_search"), 0.0)
-        qp_phase0 = dict(getattr(self._qp_solver, "phase_time", {}))
-        qp_iters: list[int | None] = []
-        status, detail, kkt, step, alpha, slope = SQPStatus.MAX_ITERATIONS, 0, np.inf, 0.0, 1.0, 0.0
-        y = self._duals if (self._duals is not None and
-                            self._duals.size == N * nu + ocp.n_general) else None
-        X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
-        if not (np.isfinite(J) and np.isfinite(grad).all() and _finite(model)):
-            return self._result(SQPStatus.NUMERICAL_ERROR, "NaN or inf in the model at the "
-                                "initial guess", U, X, J, qp_iters, kkt, t_start, y,
-                                self._python_phases(qp_phase0))
-        Gs = None if G is None else G * scale
-        iteration = 0
-        message = ""
-        while iteration < max_iter:
-            iteration += 1
-            t0 = time.perf_counter()
-            gs = grad * scale
-            u_flat = U.ravel()
-            h = None if G is None else g - G @ u_flat
-            qp = self._qp(model, gs, (lb.ravel() - u_flat) / scale, (ub.ravel() - u_flat) / scale,
-                          Gs, h, y)
-            self._phase["qp"] += time.perf_counter() - t0
-            qp_iters.append(qp.iterations)
-            if not qp.status.usable or qp.x is None or not np.isfinite(qp.x).all():
-                status = SQPStatus.QP_FAILED
-                message = f"QP {iteration} failed: {qp.message or qp.status.value}"
-                if not feasible:
-                    message += " (the initial guess violates G U <= g)"
-                break
-            dz = qp.x
-            y = qp.y
-            kkt = float(np.abs(self._residual(gs, y, Gs, model, dz)).max())
-            step = float(np.abs(dz).max())
-            if feasible and kkt <= s.kkt_tol * max(1.0, abs(J)):
-                status = SQPStatus.CONVERGED
-                break
-            if feasible and step <= s.step_tol:
-                status, detail = SQPStatus.MINIMAL_STEP, kernel.STEP_SMALL
-                break
-            d_u = (dz * scale).reshape(N, nu)
-            slope = float(grad @ d_u.ravel())
-            if feasible and -slope <= DECREASE_RTOL * max(1.0, abs(J)):
-                status, detail = SQPStatus.MINIMAL_STEP, kernel.DECREASE_ROUNDING
-                break
-            t0 = time.perf_counter()
-            alpha, U_try, X_try, J_try = self._line_search(x0, U, d_u, params, x_ref, u_ref, J,
-                                                           slope, feasible)
-            self._phase["line_search"] += time.perf_counter() - t0
-            if U_try is None:
-                status = SQPStatus.LINE_SEARCH_FAILED
-                break
-            U, feasible = U_try, True
-            stalled = alpha < 1.0 and J - J_try <= DECREASE_RTOL * max(1.0, abs(J))
-            if step <= s.step_tol or stalled:
-                # A full step this small leaves a smaller one for the next QP: stop rather
-                # than pay a QP to confirm it. A cut step that no longer lowers the cost is
-                # the QP's own inexactness: another QP would return it again.
-                X, J = X_try, J_try
-                status = SQPStatus.MINIMAL_STEP
-                detail = kernel.STALLED if stalled else kernel.STEP_AFTER_SEARCH
-                break
-            if iteration == max_iter:
-                X, J = X_try, J_try
-                break
-            if deadline is not None and time.perf_counter() >= deadline:
-                X, J = X_try, J_try
-                detail = kernel.DEADLINE
-                break
-            X, J, grad, model = self._model(x0, U, params, x_ref, u_ref)
-            if not (np.isfinite(J) and _finite(model)):
-                status = SQPStatus.NUMERICAL_ERROR
-                break
-        if not message:
-            message = _message(status, detail, iteration, kkt, step, alpha, slope, max_iter)
-        self._duals = y
-        return self._result(status, message, U, X, J, qp_iters, kkt, t_start, y,
-                            self._python_phases(qp_phase0))
+        assert self._qp is not None
+        self._phase = dict.fromkeys(_PYTHON_PHASES, 0.0)
+        qp_phase0 = dict(self._qp.phase_time)
+        loop = _Loop(U=d.U, feasible=self._feasible(d),
+                     Gs=d.G * self.scale if d.G.shape[0] else None)
+        if not self._linearize(d, loop, check_gradient=True):
+            loop.end(SQPStatus.NUMERICAL_ERROR, message="NaN or inf in the model at the "
+                     "initial guess")
+        while loop.status is None and len(loop.qp_iters) < max_iter:
+            self._iteration(d, loop, max_iter, deadline)
+        status = loop.status or SQPStatus.MAX_ITERATIONS
+        message = loop.message or _message(status, loop.detail, len(loop.qp_iters), loop.kkt,
+                                           loop.step, loop.alpha, loop.slope, max_iter)
+        return self._result(status, message, loop.U, loop.X, loop.J, loop.qp_iters, loop.kkt,
+                            t_start, loop.y, self._python_phases(qp_phase0))
+
+    def _feasible(self, d: _SolveData) -> bool:
+        """Whether the initial guess meets the general rows G U <= g."""
+        return not d.G.shape[0] or bool(
+            (d.G @ d.U.ravel() <= d.g + FEASIBILITY_TOL * (1 + np.abs(d.g))).all())
+
+    def _iteration(self, d: _SolveData, loop: _Loop, max_iter: int,
+                   deadline: float | None) -> None:
+        """One SQP iteration: QP, termination tests, line search, the next linearization."""
+        dz = self._direction(d, loop)
+        if dz is None or self._stationary(loop, dz):
+            return
+        d_u = (dz * self.scale).reshape(loop.U.shape)
+        loop.slope = float(loop.grad @ d_u.ravel())
+        if loop.feasible and -loop.slope <= DECREASE_RTOL * max(1.0, abs(loop.J)):
+            loop.end(SQPStatus.MINIMAL_STEP, kernel.DECREASE_ROUNDING)
+            return
+        if not self._step(d, loop, d_u):
+            return
+        if len(loop.qp_iters) == max_iter:
+            return
+        if deadline is not None and time.perf_counter() >= deadline:
+            loop.end(SQPStatus.MAX_ITERATIONS, kernel.DEADLINE)
+            return
+        if not self._linearize(d, loop):
+            loop.end(SQPStatus.NUMERICAL_ERROR)
+
+    def _direction(self, d: _SolveData, loop: _Loop) -> np.ndarray | None:
+        """The QP's step in the scaled inputs, or None (and QP_FAILED) if it has none."""
+        assert self._qp is not None
+        t0 = time.perf_counter()
+        u = loop.U.ravel()
+        lbs = (self.ocp.lb.ravel() - u) / self.scale
+        ubs = (self.ocp.ub.ravel() - u) / self.scale
+        h = None if loop.Gs is None else d.g - d.G @ u
+        qp = self._qp.solve(loop.qp_data, loop.grad, lbs, ubs, loop.Gs, h)
+        self._phase["qp"] += time.perf_counter() - t0
+        loop.qp_iters.append(qp.iterations)
+        if not qp.status.usable or qp.x is None or not np.isfinite(qp.x).all():
+            message = f"QP {len(loop.qp_iters)} failed: {qp.message or qp.status.value}"
+            if not loop.feasible:
+                message += " (the initial guess violates G U <= g)"
+            loop.end(SQPStatus.QP_FAILED, message=message)
+            return None
+        loop.y = qp.y
+        return qp.x
+
+    def _stationary(self, loop: _Loop, dz: np.ndarray) -> bool:
+        """The KKT and minimal-step tests at the QP's solution; True if the solve ends."""
+        assert self._qp is not None
+        gs = loop.grad * self.scale
+        loop.kkt = float(np.abs(self._qp.stationarity(gs, loop.y, loop.Gs, loop.qp_data,
+                                                      dz)).max())
+        loop.step = float(np.abs(dz).max())
+        if loop.feasible and loop.kkt <= self.settings.kkt_tol * max(1.0, abs(loop.J)):
+            loop.end(SQPStatus.CONVERGED)
+        elif loop.feasible and loop.step <= self.settings.step_tol:
+            loop.end(SQPStatus.MINIMAL_STEP, kernel.STEP_SMALL)
+        return loop.status is not None
+
+    def _step(self, d: _SolveData, loop: _Loop, d_u: np.ndarray) -> bool:
+        """Line search along ``d_u`` and accept its point; True if the loop goes on."""
+        t0 = time.perf_counter()
+        alpha, U, X, J = self._line_search(d, loop.U, d_u, loop.J, loop.slope, loop.feasible)
+        self._phase["line_search"] += time.perf_counter() - t0
+        loop.alpha = alpha
+        if U is None:
+            loop.end(SQPStatus.LINE_SEARCH_FAILED)
+            return False
+        stalled = alpha < 1.0 and loop.J - J <= DECREASE_RTOL * max(1.0, abs(loop.J))
+        loop.U, loop.X, loop.J, loop.feasible = U, X, J, True
+        if loop.step <= self.settings.step_tol or stalled:
+            # A full step this small leaves a smaller one for the next QP: stop rather
+            # than pay a QP to confirm it. A cut step that no longer lowers the cost is
+            # the QP's own inexactness: another QP would return it again.
+            loop.end(SQPStatus.MINIMAL_STEP,
+                     kernel.STALLED if stalled else kernel.STEP_AFTER_SEARCH)
+            return False
+        return True
 
     # -- real-time iteration -----------------------------------------------------------
     def prepare(self, x0, x_ref, u_ref=None, params=None, G=None, g=None, U0=None, *,
@@ -563,15 +572,10 @@ class SQPSolver:
                 d.g, self.scale)
             model = grad = None
         else:
+            assert self._qp is not None
             X, A, B = ocp.dynamics.linearize(d.x0, d.U, d.params)
-            if self._sparse is None:
-                J, grad, model = condensing.condense(X, A, B, d.U, d.x_ref, d.u_ref, self._W,
-                                                     self._R)
-                sensitivity = kernel.x0_gradient(A, B, self._W)
-            else:
-                J, grad, q, values = sparse_terms(X, A, B, d.U, d.x_ref, d.u_ref, self._W,
-                                                  self._R, self.scale)
-                model, sensitivity = (q, values), A[0].copy()
+            J, grad, model = self._qp.terms(X, A, B, d.U, d.x_ref, d.u_ref, d.params)
+            sensitivity = self._qp.sensitivity(A, B)
             ok = bool(np.isfinite(J) and _finite(model) and np.isfinite(grad).all())
         self._rti = {"data": d, "J": J, "grad": grad, "model": model, "ok": ok,
                      "sensitivity": sensitivity}
@@ -593,8 +597,8 @@ class SQPSolver:
             raise DimensionError(f"x0 must have shape {d.x0.shape}, got {x0.shape}")
         dx0 = x0 - d.x0
         times0 = None if self._compiled is None else self._compiled.times.copy()
-        self._phase = dict.fromkeys(("linearize", "condense", "qp", "line_search"), 0.0)
-        qp_phase0 = dict(getattr(self._qp_solver, "phase_time", {}))
+        self._phase = dict.fromkeys(_PYTHON_PHASES, 0.0)
+        qp_phase0 = {} if self._qp is None else dict(self._qp.phase_time)
         if not p["ok"]:
             qp_status, iterations, dz, y = "model not finite", 0, None, None
         elif self._compiled is not None:
@@ -611,16 +615,13 @@ class SQPSolver:
         return self._rti_result(d, x0, dz, y, iterations, qp_status, phases, t_start)
 
     def _rti_qp(self, p: dict, d: _SolveData, dx0: np.ndarray):
+        assert self._qp is not None
         u = d.U.ravel()
         lbs = (self.ocp.lb.ravel() - u) / self.scale
         ubs = (self.ocp.ub.ravel() - u) / self.scale
         Gs, h = (d.G * self.scale, d.g - d.G @ u) if d.G.shape[0] else (None, None)
-        if self._sparse is None:
-            gs = (p["grad"] + p["sensitivity"] @ dx0) * self.scale
-            return self.backend.solve(p["model"] * self._scale_outer, gs, lbs, ubs, Gs, h,
-                                      None, self._duals)
-        q, values = p["model"]
-        return self._sparse.solve(q, values, lbs, ubs, Gs, h, p["sensitivity"] @ dx0)
+        return self._qp.solve(p["model"], p["grad"], lbs, ubs, Gs, h,
+                              x0_shift=p["sensitivity"] @ dx0)
 
     def _compiled_phases(self, times0: np.ndarray) -> dict[str, float]:
         assert self._compiled is not None
@@ -634,54 +635,27 @@ class SQPSolver:
         else:
             status, message = SQPStatus.MAX_ITERATIONS, "real-time iteration: one QP"
             U = (d.U + (dz * self.scale).reshape(d.U.shape)).clip(ocp.lb, ocp.ub)
-            if self._compiled is None:
-                self._duals = y
         X = ocp.dynamics.rollout(x0, U, d.params)
         J = condensing.cost(X, U, d.x_ref, d.u_ref, self._W, self._R)
         return self._result(status, message, U, X, J, [iterations], np.nan, t_start, y, phases,
                             warn=status is SQPStatus.QP_FAILED)
 
     # -- the Python path's steps -------------------------------------------------------
-    def _model(self, x0, U, params, x_ref, u_ref):
-        """Linearize at U: ``(X, J, gradient, QP data)`` of the formulation in use."""
+    def _linearize(self, d: _SolveData, loop: _Loop, check_gradient: bool = False) -> bool:
+        """Linearize at ``loop.U`` and build the formulation's QP data; False if not finite."""
+        assert self._qp is not None
         t0 = time.perf_counter()
-        X, A, B = self.ocp.dynamics.linearize(x0, U, params)
+        X, A, B = self.ocp.dynamics.linearize(d.x0, loop.U, d.params)
         t1 = time.perf_counter()
-        if self._sparse is None:
-            J, grad, model = kernel.condensed_data(
-                X, A, B, U, x_ref, u_ref, self._W, self._R, self.scale,
-                _HESSIAN_CODES[self.hessian], self._loop_settings[kernel.EIGEN_FLOOR],
-                self._kernel_addresses(), self._kernel_data(), params)
-        else:
-            J, grad, q, values = sparse_terms(X, A, B, U, x_ref, u_ref, self._W, self._R,
-                                              self.scale)
-            model = (q, values)
+        loop.J, loop.grad, loop.qp_data = self._qp.terms(X, A, B, loop.U, d.x_ref, d.u_ref,
+                                                         d.params)
+        loop.X = X
         self._phase["linearize"] += t1 - t0
         self._phase["condense"] += time.perf_counter() - t1
-        return X, J, grad, model
+        return bool(np.isfinite(loop.J) and _finite(loop.qp_data)
+                    and (not check_gradient or np.isfinite(loop.grad).all()))
 
-    def _kernel_addresses(self) -> np.ndarray:
-        return np.zeros(3, np.int64) if self._kernels is None else self._kernels.addresses
-
-    def _kernel_data(self) -> np.ndarray:
-        return np.zeros(1) if self._kernels is None else self._kernels.data
-
-    def _qp(self, model, gs, lbs, ubs, Gs, h, y):
-        """The QP in the scaled input steps, condensed (dense) or sparse."""
-        if self._sparse is None:
-            return self.backend.solve(model * self._scale_outer, gs, lbs, ubs, Gs, h, None, y)
-        return self._sparse.solve(model[0], model[1], lbs, ubs, Gs, h)
-
-    def _residual(self, gs, y, Gs, model, dz):
-        """KKT stationarity residual from the QP's duals, else Hs dz (condensed only)."""
-        if y is None:
-            return (model * self._scale_outer) @ dz
-        residual = gs + y[:gs.size]
-        if Gs is not None:
-            residual += Gs.T @ y[gs.size:]
-        return residual
-
-    def _line_search(self, x0, U, d, params, x_ref, u_ref, J, slope, feasible):
+    def _line_search(self, d: _SolveData, U, d_u, J, slope, feasible):
         """Backtracking Armijo search on the cost: ``(alpha, U, X, J)``, U None if it failed.
 
         The first step from an infeasible guess is taken whole, which satisfies the
@@ -690,21 +664,20 @@ class SQPSolver:
         s, ocp = self.settings, self.ocp
         alpha = 1.0
         while alpha >= s.min_alpha:
-            U_try = (U + alpha * d).clip(ocp.lb, ocp.ub)
-            X_try = ocp.dynamics.rollout(x0, U_try, params)
-            J_try = condensing.cost(X_try, U_try, x_ref, u_ref, self._W, self._R)
+            U_try = (U + alpha * d_u).clip(ocp.lb, ocp.ub)
+            X_try = ocp.dynamics.rollout(d.x0, U_try, d.params)
+            J_try = condensing.cost(X_try, U_try, d.x_ref, d.u_ref, self._W, self._R)
             if np.isfinite(J_try) and (not feasible or J_try <= J + s.armijo * alpha * slope):
                 return alpha, U_try, X_try, J_try
             alpha *= s.backtrack
         return alpha, None, None, None
 
     def _python_phases(self, qp_phase0: dict) -> dict[str, float]:
-        phases = dict(self._phase)
-        phase = getattr(self._qp_solver, "phase_time", None)
-        if phase:  # the backend's own split of the QP time
-            phases["qp_update"] = phase["update"] - qp_phase0.get("update", 0.0)
-            phases["qp_solve"] = phase["solve"] - qp_phase0.get("solve", 0.0)
-        return phases
+        """The loop's phases, with the QP's own split of its time."""
+        assert self._qp is not None
+        phase = self._qp.phase_time
+        return {**self._phase, "qp_update": phase["update"] - qp_phase0.get("update", 0.0),
+                "qp_solve": phase["solve"] - qp_phase0.get("solve", 0.0)}
 
     def _result(self, status, message, U, X, J, qp_iters, kkt, t_start, y, phases, *,
                 warn: bool = True):

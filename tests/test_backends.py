@@ -55,3 +55,84 @@ def test_osqp_infeasible_iterate_is_not_taken_for_a_solution():
     solution = OSQPBackend().solve(np.eye(2), np.zeros(2), np.ones(2), np.full(2, 10.0),
                                    np.ones((1, 2)), np.zeros(1))
     assert solution.status.value == "infeasible" and solution.x is None
+
+
+def _linearized_falcon(horizon=6):
+    from sqpmpc.controllers.nmpc import centralized_ocp
+
+    vehicle = FalconVehicle()
+    ocp = centralized_ocp(vehicle, horizon)
+    reference = FalconReference(trajectory_by_name("eight"), FALCON)
+    x0 = np.array([0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    x_ref = reference.states(np.arange(horizon + 1) * 0.1, x0)
+    U = np.random.default_rng(1).uniform(-300, 300, (horizon, 4))
+    params = np.zeros((horizon, ocp.dynamics.n_params))
+    X, A, B = ocp.dynamics.linearize(x0, U, params)
+    return ocp, U, x_ref, params, X, A, B
+
+
+def test_both_formulations_answer_the_same_qp_through_one_interface():
+    """The condensed and the sparse QP give one step, one set of duals and one RTI shift."""
+    from sqpmpc.iteration_qp import CondensedQP
+    from sqpmpc.qp import OSQPSettings
+    from sqpmpc.sparse import SparseQP, SparseStructure
+
+    ocp, U, x_ref, params, X, A, B = _linearized_falcon()
+    N, nu = U.shape
+    scale = np.full(N * nu, 500.0)
+    W, R = np.ascontiguousarray(ocp.stage_weights), np.ascontiguousarray(ocp.R)
+    tight = OSQPSettings(eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+    condensed = CondensedQP(OSQPBackend(tight), W, R, scale, 0, 0.0, None)
+    sparse = SparseQP(SparseStructure(N, ocp.nx, nu, 0, W, R, scale), tight)
+    lbs, ubs = (-500.0 - U.ravel()) / scale, (500.0 - U.ravel()) / scale
+    shift = np.array([0.05, -0.02, 0.01, 0.0, 0.02, 0.0])
+    answers = []
+    for qp in (condensed, sparse):
+        J, grad, data = qp.terms(X, A, B, U, x_ref, np.zeros_like(U), params)
+        step = qp.solve(data, grad, lbs, ubs, None, None)
+        shifted = qp.solve(data, grad, lbs, ubs, None, None, x0_shift=qp.sensitivity(A, B) @ shift)
+        residual = qp.stationarity(grad * scale, step.y, None, data, step.x)
+        answers.append((J, step.x, step.y, shifted.x, residual))
+        assert qp.phase_time["solve"] > 0.0
+    (J1, x1, y1, s1, r1), (J2, x2, y2, s2, r2) = answers
+    assert J1 == pytest.approx(J2, rel=1e-12)
+    np.testing.assert_allclose(x1, x2, atol=1e-6)
+    np.testing.assert_allclose(y1, y2, atol=1e-3 * np.abs(y1).max())
+    np.testing.assert_allclose(s1, s2, atol=1e-6)
+    assert np.abs(s1 - x1).max() > 1e-3  # the shift moved the step
+    np.testing.assert_allclose(r1, r2, atol=1e-3 * np.abs(r1).max())
+
+
+def test_a_qpsolvers_solver_without_multipliers_gives_no_duals_not_zeros():
+    from types import SimpleNamespace
+
+    from sqpmpc.qp.qpsolvers_backend import _duals
+
+    G = np.ones((1, 3))
+    assert _duals(SimpleNamespace(z_box=None, z=np.ones(1)), G) is None
+    assert _duals(SimpleNamespace(z_box=np.ones(3), z=None), G) is None
+    np.testing.assert_array_equal(_duals(SimpleNamespace(z_box=np.ones(3), z=np.full(1, 2.0)), G),
+                                  [1.0, 1.0, 1.0, 2.0])
+    np.testing.assert_array_equal(_duals(SimpleNamespace(z_box=np.ones(3), z=None), None),
+                                  [1.0, 1.0, 1.0])
+
+
+def test_a_qpsolvers_backend_reports_the_tolerance_it_is_given():
+    from sqpmpc.qp import QpsolversBackend
+
+    assert QpsolversBackend("osqp", eps_abs=1e-5).eps == 1e-5
+    assert QpsolversBackend("osqp").eps == 1e-7  # the comparable default it sets
+    assert QpsolversBackend("quadprog").eps == 1e-9  # none given: the documented default
+
+
+def test_a_backend_object_without_the_interface_is_refused_with_what_it_lacks():
+    from sqpmpc.errors import InvalidParameterError
+
+    class Half:
+        name, eps = "half", 1e-6
+
+        def solve(self, *args):
+            raise AssertionError("never called")
+
+    with pytest.raises(InvalidParameterError, match="needs phase_time, which Half lacks"):
+        make_backend(Half())

@@ -82,9 +82,10 @@ def test_the_line_search_cuts_a_step_that_overshoots_and_keeps_sufficient_decrea
     slope = float(grad @ d.ravel())
     full = cost(ocp.dynamics.rollout(x, U + d, params), U + d, x_ref, u_ref, W, R)
     assert slope < 0 and full > J + settings.armijo * slope  # Armijo refuses the full step
-    alpha, U_try, _, J_try = solver._line_search(x, U, d, params, x_ref, u_ref, J, slope, True)
+    data = solver._data(x, x_ref, u_ref, params, None, None, U, check=True)
+    alpha, U_try, _, J_try = solver._line_search(data, U, d, J, slope, True)
     assert alpha == 0.5  # halved once: back at the optimum, to first order
     assert J_try <= J + settings.armijo * alpha * slope
     np.testing.assert_allclose(U_try, optimum, atol=0.5)
     # an ascent direction is never accepted
-    assert solver._line_search(x, U, -d, params, x_ref, u_ref, J, -slope, True)[1] is None
+    assert solver._line_search(data, U, -d, J, -slope, True)[1] is None

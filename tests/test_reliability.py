@@ -23,6 +23,7 @@ class FaultyBackend:
     def __init__(self, mode, every=3):
         self.inner = OSQPBackend()
         self.name, self.eps = "faulty", self.inner.eps
+        self.phase_time = self.inner.phase_time
         self.mode, self.every, self.calls, self.faults = mode, every, 0, 0
 
     def solve(self, *args, **kwargs):

@@ -217,21 +217,6 @@ def test_osqp_workspace_is_set_up_once_and_updated():
     assert solver.backend.setups == 1
 
 
-@pytest.mark.parametrize("with_row", [False, True])
-def test_direct_osqp_calls_match_the_public_interface(with_row):
-    ocp, x0, x_ref = falcon_instance("eight", 5, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
-    if with_row:  # one general row, as the contraction constraint adds
-        ocp = OCP(ocp.dynamics, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub, n_general=1)
-    G, g = (np.ones((1, 20)), np.array([100.0])) if with_row else (None, None)
-    results = []
-    for direct in (True, False):
-        solver = SQPSolver(ocp, OSQPBackend(direct=direct), TIGHT)
-        results.append([solver.solve(x0 + 0.02 * k, x_ref, G=G, g=g) for k in range(3)])
-    for fast, public in zip(*results, strict=True):
-        assert fast.qp_iterations == public.qp_iterations
-        np.testing.assert_array_equal(fast.U, public.U)
-
-
 @pytest.mark.parametrize("horizon", [1, 3, 12])
 def test_sparse_terms_match_the_condensed_cost_and_gradient(horizon):
     ocp, x0, x_ref = falcon_instance("eight", horizon, 2.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])

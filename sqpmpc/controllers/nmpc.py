@@ -75,7 +75,7 @@ class NMPC:
         Auxiliary law for the safe command when a solve fails.
     formulation : str
         QP of each SQP iteration: ``condensed``, ``sparse`` (states kept, banded) or
-        ``auto`` (sparse from :data:`sqpmpc.sqp.SPARSE_FROM_HORIZON` on native OSQP).
+        ``auto`` (sparse from :data:`sqpmpc.iteration_qp.SPARSE_FROM_HORIZON` on native OSQP).
     hessian : str
         ``gauss-newton`` or ``exact`` (:data:`sqpmpc.sqp.HESSIANS`).
     rti : bool

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import qpsolvers
 
-from ..errors import UnknownNameError
+from ..errors import InvalidParameterError, UnknownNameError
 from .base import QPBackend, QPSolution, QPStatus
 from .clarabel_native import ClarabelBackend
 from .daqp_native import DAQPBackend
@@ -38,6 +38,11 @@ def available_backends() -> list[str]:
 def make_backend(name: str | QPBackend = "osqp", **options) -> QPBackend:
     """A fresh backend by name, or ``name`` itself if it is already a backend object."""
     if not isinstance(name, str):
+        missing = [a for a in ("name", "eps", "phase_time", "solve") if not hasattr(name, a)]
+        if missing:
+            raise InvalidParameterError(
+                f"a QP backend object needs {', '.join(missing)}, which "
+                f"{type(name).__name__} lacks; see sqpmpc.qp.QPBackend")
         return name
     if name == "osqp":
         return OSQPBackend(OSQPSettings.from_options(**options))

@@ -43,11 +43,26 @@ class QPSolution:
     message: str = ""
 
 
+def stationarity(q: np.ndarray, y: np.ndarray, G: np.ndarray | None) -> np.ndarray:
+    """``q + [I; G]^T y``: the stationarity residual ``H x + q + [I; G]^T y`` less ``H x``.
+
+    With ``q`` the gradient at the linearization point, it is the KKT residual of the
+    nonlinear problem at the QP's duals.
+    """
+    residual = q + y[:q.size]
+    if G is not None:
+        residual += G.T @ y[q.size:]
+    return residual
+
+
 class QPBackend(Protocol):
     """A QP solver that may keep a workspace between calls of the same structure."""
 
     name: str
     eps: float  #: its termination tolerance, for the a-priori flops of (9)
+    #: cumulative seconds in ``update`` (set-up and data) and ``solve`` (the iterations);
+    #: a solver that does not split them counts all of its call as ``solve``
+    phase_time: dict[str, float]
 
     def solve(self, H: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
               G: np.ndarray | None, h: np.ndarray | None,

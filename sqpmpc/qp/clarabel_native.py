@@ -10,6 +10,7 @@ set-up only.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -66,6 +67,7 @@ class ClarabelBackend:
         self._solver: Any = None
         self._shape: tuple[int, int] | None = None
         self.setups = 0
+        self.phase_time = {"update": 0.0, "solve": 0.0}  #: cumulative seconds
 
     def _matrices(self, H, G, n, m):
         P = sp.csc_matrix((H[self._triu], self._triu[0], self._p_indptr), shape=(n, n))
@@ -80,6 +82,7 @@ class ClarabelBackend:
         b = np.concatenate([np.minimum(ub, BOUND), -np.maximum(lb, -BOUND),
                             np.minimum(h, BOUND) if m else np.zeros(0)])
         try:
+            t0 = time.perf_counter()
             if self._shape != (n, m):
                 rows, cols = np.triu_indices(n)
                 order = np.lexsort((rows, cols))  # CSC order
@@ -93,7 +96,10 @@ class ClarabelBackend:
             else:
                 P, A = self._matrices(H, G, n, m)
                 self._solver.update(P=P, q=q, A=A, b=b)
+            t1 = time.perf_counter()
             solution = self._solver.solve()
+            self.phase_time["update"] += t1 - t0
+            self.phase_time["solve"] += time.perf_counter() - t1
         except Exception as exc:  # a native solver may raise anything: wrap it
             raise BackendError(f"Clarabel failed: {exc}") from exc
         status = self._status.get(solution.status, QPStatus.FAILED)

@@ -7,6 +7,8 @@ first, positive at an upper bound).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..errors import BackendError
@@ -33,6 +35,7 @@ class DAQPBackend:
         self.options = {"primal_tol": primal_tol, "dual_tol": dual_tol,
                         "iter_limit": int(iter_limit)}
         self.eps = float(primal_tol)
+        self.phase_time = {"update": 0.0, "solve": 0.0}  #: DAQP solves from scratch
 
     def solve(self, H, q, lb, ub, G=None, h=None, x0=None, y0=None) -> QPSolution:
         """Solve one QP: simple bounds first, then the general rows."""
@@ -40,12 +43,15 @@ class DAQPBackend:
         A = np.ascontiguousarray(G if m else np.zeros((0, q.size)), dtype=np.float64)
         upper = np.concatenate([ub, h if m else np.zeros(0)]).astype(np.float64)
         lower = np.concatenate([lb, np.full(m, -np.inf)]).astype(np.float64)
+        t0 = time.perf_counter()
         try:
             x, _, flag, info = self._daqp.solve(np.ascontiguousarray(H, dtype=np.float64),
                                                 np.ascontiguousarray(q, dtype=np.float64),
                                                 A, upper, lower, **self.options)
         except Exception as exc:  # a native solver may raise anything: wrap it
             raise BackendError(f"DAQP failed: {exc}") from exc
+        finally:
+            self.phase_time["solve"] += time.perf_counter() - t0
         iterations = int(info["iterations"])
         if flag in _OPTIMAL and np.isfinite(x).all():
             return QPSolution(np.asarray(x, dtype=np.float64),

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
 
 import numpy as np
 import osqp
@@ -70,9 +69,6 @@ class OSQPSettings:
 
 #: OSQP's infinity (``osqp.constant("OSQP_INFTY")``): bounds beyond it are clamped to it.
 OSQP_INFINITY = float(osqp.constant("OSQP_INFTY"))
-#: Methods of the compiled solver object under ``osqp.OSQP`` that the backends call.
-_COMPILED_METHODS = ("update_data_vec", "update_data_mat", "warm_start", "solve", "info",
-                     "solution")
 
 
 def neutral_condensed(n: int, m: int) -> tuple[sp.csc_matrix, sp.csc_matrix, np.ndarray,
@@ -97,17 +93,6 @@ def neutral_condensed(n: int, m: int) -> tuple[sp.csc_matrix, sp.csc_matrix, np.
     return P, A, rows.astype(np.int64), cols.astype(np.int64)
 
 
-def compiled_solver(wrapper: Any) -> Any | None:
-    """The compiled solver object of a set-up ``osqp.OSQP``, or None if this osqp has none.
-
-    osqp's Python wrapper spends about 35 us per QP at n = 20 in update() and solve()
-    (an importlib lookup per bound, a namespace of every info field), more than the ADMM
-    iterations; calling the object it wraps makes the same calls without that cost.
-    """
-    solver = getattr(wrapper, "_solver", None)
-    return solver if all(hasattr(solver, name) for name in _COMPILED_METHODS) else None
-
-
 def osqp_solution(status_text: str, iterations: int, x: np.ndarray, y: np.ndarray) -> QPSolution:
     """A :class:`QPSolution` from OSQP's status and iterate (copied: OSQP reuses them)."""
     status = _STATUS.get(status_text, QPStatus.FAILED)
@@ -123,34 +108,33 @@ class OSQPBackend:
 
     ``H`` enters as its dense upper triangle and ``A = [I; G]`` with ``G`` dense. OSQP is
     set up once per ``(n, m)`` on :func:`neutral_condensed` data, as the compiled path sets
-    it up, and every QP updates ``P``, ``q``, ``A``, ``l`` and ``u``.
-    ``direct`` (the default) makes those calls on the compiled solver object
-    (:func:`compiled_solver`); ``direct=False`` goes through osqp's Python wrapper.
+    it up, and every QP updates ``P``, ``q``, ``A``, ``l`` and ``u`` through osqp's public
+    interface. This is the plain path; the fast one is the compiled SQP on OSQP's C API
+    (:mod:`sqpmpc.compiled`), which gives the same iterates.
     """
 
     name = "osqp"
 
-    def __init__(self, settings: OSQPSettings | None = None, direct: bool = True) -> None:
+    def __init__(self, settings: OSQPSettings | None = None) -> None:
         self.settings = settings or OSQPSettings()
         self.eps = self.settings.eps_abs
-        self.direct = bool(direct)
-        self._solver: Any = None  # osqp.OSQP once set up
-        self._compiled: Any = None  # the object it wraps, when ``direct``
+        self._solver: osqp.OSQP | None = None
         self._shape: tuple[int, int] | None = None
         self.setups = 0  #: how many times a workspace was set up (a test checks it stays 1)
         #: cumulative seconds in setup/update and in the ADMM solve (the profile's split)
         self.phase_time = {"update": 0.0, "solve": 0.0}
 
-    def _setup(self, n, m) -> None:
+    def _setup(self, n, m) -> osqp.OSQP:
         P, A, rows, cols = neutral_condensed(n, m)
         self._triu = (rows, cols)
-        self._solver = osqp.OSQP()
-        self._solver.setup(P=P, q=np.zeros(n), A=A, l=-np.ones(n + m), u=np.ones(n + m),
-                           verbose=False, warm_starting=True, **asdict(self.settings))
-        self._compiled = compiled_solver(self._solver) if self.direct else None
+        solver = osqp.OSQP()
+        solver.setup(P=P, q=np.zeros(n), A=A, l=-np.ones(n + m), u=np.ones(n + m),
+                     verbose=False, warm_starting=True, **asdict(self.settings))
+        self._solver = solver
         self._zeros = np.zeros(n), np.zeros(n + m)
         self._shape = (n, m)
         self.setups += 1
+        return solver
 
     @staticmethod
     def _a_data(G, n, m):
@@ -173,29 +157,16 @@ class OSQPBackend:
         lower, upper = self._limits(lb, ub, h, m)
         try:
             t0 = time.perf_counter()
-            if self._shape != (n, m):
-                self._setup(n, m)
-            self._update(H[self._triu], q, lower, upper, self._a_data(G, n, m))
-            solver = self._compiled or self._solver
-            solver.warm_start(self._zeros[0] if x0 is None else x0,
-                              self._zeros[1] if y0 is None else y0)
+            solver = self._setup(n, m) if self._shape != (n, m) else self._solver
+            assert solver is not None
+            # the wrapper clamps l and u to OSQP_INFINITY
+            solver.update(q=q, l=lower, u=upper, Px=H[self._triu], Ax=self._a_data(G, n, m))
+            solver.warm_start(x=self._zeros[0] if x0 is None else x0,
+                              y=self._zeros[1] if y0 is None else y0)
             t1 = time.perf_counter()
-            if self._compiled is not None:
-                solver.solve()
-                info, x, y = solver.info, solver.solution.x, solver.solution.y
-            else:
-                res = solver.solve(raise_error=False)
-                info, x, y = res.info, res.x, res.y
+            result = solver.solve(raise_error=False)
             self.phase_time["update"] += t1 - t0
             self.phase_time["solve"] += time.perf_counter() - t1
         except (ValueError, RuntimeError) as exc:
             raise BackendError(f"OSQP failed: {exc}") from exc
-        return osqp_solution(info.status, info.iter, x, y)
-
-    def _update(self, Px, q, lower, upper, Ax) -> None:
-        if self._compiled is None:
-            self._solver.update(Px=Px, q=q, l=lower, u=upper, Ax=Ax)
-            return
-        self._compiled.update_data_vec(q=q, l=np.maximum(lower, -OSQP_INFINITY),
-                                       u=np.minimum(upper, OSQP_INFINITY))
-        self._compiled.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        return osqp_solution(result.info.status, result.info.iter, result.x, result.y)

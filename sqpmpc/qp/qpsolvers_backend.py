@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -11,8 +12,6 @@ import scipy.sparse as sp
 from ..errors import BackendError
 from .base import QPSolution, QPStatus
 
-#: Solvers that want sparse matrices through qpsolvers.
-_SPARSE = {"osqp", "clarabel", "highs", "piqp", "scs", "ecos", "qpalm", "cvxopt"}
 #: Tolerances handed to each solver so that its solutions are comparable with native OSQP.
 _TOLERANCES = {
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
@@ -20,6 +19,10 @@ _TOLERANCES = {
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
     "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True},
 }
+#: Option names of a solver's termination tolerance, in the order they are looked for.
+_TOLERANCE_OPTIONS = ("eps_abs", "tol_gap_abs", "primal_tol", "eps", "tol", "abstol")
+#: The tolerance assumed for a solver run at its own defaults, for (9).
+DEFAULT_EPS = 1e-9
 
 
 def _iterations(extras) -> int | None:
@@ -47,13 +50,18 @@ class QpsolversBackend:
         self.solver = solver
         self.name = solver
         self.options = {**_TOLERANCES.get(solver, {}), **options}
-        self.eps = 1e-9
+        #: the tolerance it is given, for the a-priori flops of (9)
+        self.eps = float(next((self.options[k] for k in _TOLERANCE_OPTIONS
+                               if self.options.get(k)), DEFAULT_EPS))
+        #: matrices as qpsolvers' sparse interface of this solver takes them
+        self.sparse = solver in qpsolvers.sparse_solvers
+        self.phase_time = {"update": 0.0, "solve": 0.0}  #: qpsolvers sets up in the solve
 
     def solve(self, H, q, lb, ub, G=None, h=None, x0=None, y0=None) -> QPSolution:
         """Solve one QP; solver exceptions are wrapped in :class:`BackendError`."""
-        n = q.size
-        P = sp.csc_matrix(H) if self.solver in _SPARSE else H
-        Gm = None if G is None else (sp.csc_matrix(G) if self.solver in _SPARSE else G)
+        t0 = time.perf_counter()
+        P = sp.csc_matrix(H) if self.sparse else H
+        Gm = None if G is None else (sp.csc_matrix(G) if self.sparse else G)
         # Infinite bounds are replaced by a large finite one for solvers that need it.
         lbf, ubf = np.maximum(lb, -1e20), np.minimum(ub, 1e20)
         problem = qpsolvers.Problem(P, q, Gm, h, None, None, lbf, ubf)
@@ -64,14 +72,21 @@ class QpsolversBackend:
                                               **self.options)
         except Exception as exc:  # a third-party solver may raise anything: wrap it
             raise BackendError(f"qpsolvers solver {self.solver!r} failed: {exc}") from exc
+        finally:
+            self.phase_time["solve"] += time.perf_counter() - t0
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
             return QPSolution(None, None, QPStatus.FAILED, _iterations(sol.extras),
                               f"{self.solver}: no solution found")
-        m = 0 if G is None else G.shape[0]
-        y = np.zeros(n + m)
-        if sol.z_box is not None:
-            y[:n] = sol.z_box
-        if m and sol.z is not None:
-            y[n:] = sol.z
-        return QPSolution(np.asarray(sol.x, dtype=np.float64), y, QPStatus.SOLVED,
+        return QPSolution(np.asarray(sol.x, dtype=np.float64), _duals(sol, G), QPStatus.SOLVED,
                           _iterations(sol.extras), f"{self.solver}: solved")
+
+
+def _duals(sol, G) -> np.ndarray | None:
+    """``[z_box, z]``, or None if the solver gave either part without its multipliers.
+
+    None, not zeros: zeros would turn the KKT residual into the raw gradient.
+    """
+    parts = [sol.z_box] + ([] if G is None or G.shape[0] == 0 else [sol.z])
+    if any(part is None for part in parts):
+        return None
+    return np.concatenate([np.asarray(part, dtype=np.float64).ravel() for part in parts])
