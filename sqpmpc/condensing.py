@@ -32,6 +32,39 @@ def cost(X, U, X_ref, U_ref, W, R):
 
 
 @njit(cache=True, nogil=True)
+def _propagate(St, m, Ak, Bk, row):
+    """Stage k's sensitivities: ``St[:m] = St[:m] A_{k-1}^T``, then ``St[m:m+nu] = B_{k-1}^T``."""
+    nx, nu = Bk.shape
+    for i in range(m):
+        for j in range(nx):
+            row[j] = St[i, j]
+        for j in range(nx):
+            acc = 0.0
+            for c in range(nx):
+                acc += row[c] * Ak[j, c]
+            St[i, j] = acc
+    for i in range(nu):
+        for j in range(nx):
+            St[m + i, j] = Bk[j, i]
+
+
+@njit(cache=True, nogil=True)
+def _add_input_terms(U, U_ref, R, J, g, H):
+    """Add the input weight's cost, gradient and Hessian (block diagonal 2 R); returns J."""
+    N, nu = U.shape
+    for k in range(N):
+        for i in range(nu):
+            acc = 0.0
+            for j in range(nu):
+                acc += R[i, j] * (U[k, j] - U_ref[k, j])
+            g[k * nu + i] += 2.0 * acc
+            J += (U[k, i] - U_ref[k, i]) * acc
+            for j in range(nu):
+                H[k * nu + i, k * nu + j] += 2.0 * R[i, j]
+    return J
+
+
+@njit(cache=True, nogil=True)
 def condense(X, A, B, U, X_ref, U_ref, W, R):
     """Return ``(J, gradient (N nu,), Gauss-Newton Hessian (N nu, N nu))``.
 
@@ -62,18 +95,7 @@ def condense(X, A, B, U, X_ref, U_ref, W, R):
         if k == 0:
             continue
         m = (k - 1) * nu
-        Ak, Bk = A[k - 1], B[k - 1]
-        for i in range(m):  # St[:m] = St[:m] @ A_{k-1}^T
-            for j in range(nx):
-                row[j] = St[i, j]
-            for j in range(nx):
-                acc = 0.0
-                for c in range(nx):
-                    acc += row[c] * Ak[j, c]
-                St[i, j] = acc
-        for i in range(nu):
-            for j in range(nx):
-                St[m + i, j] = Bk[j, i]
+        _propagate(St, m, A[k - 1], B[k - 1], row)
         rows = m + nu
         for i in range(rows):
             acc = 0.0
@@ -90,15 +112,7 @@ def condense(X, A, B, U, X_ref, U_ref, W, R):
                 for c in range(nx):
                     acc += SW[i, c] * St[j, c]
                 H[i, j] += 2.0 * acc
-    for k in range(N):
-        for i in range(nu):
-            acc = 0.0
-            for j in range(nu):
-                acc += R[i, j] * (U[k, j] - U_ref[k, j])
-            g[k * nu + i] += 2.0 * acc
-            J += (U[k, i] - U_ref[k, i]) * acc
-            for j in range(nu):
-                H[k * nu + i, k * nu + j] += 2.0 * R[i, j]
+    J = _add_input_terms(U, U_ref, R, J, g, H)
     for i in range(n):  # the upper triangle was summed: mirror it
         for j in range(i):
             H[i, j] = H[j, i]

@@ -197,102 +197,153 @@ def _model_qp(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G, g, scal
 
 
 @njit(cache=True, nogil=True)
+def _linearized(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G, g, scale, hessian,
+                floor, sparse, to_csc, triu_rows, triu_cols, n_dyn, q, lower, upper, Px, Ax,
+                P_update):
+    """:func:`_model_qp`, then whether J and the QP data are finite: ``(X, J, grad, finite)``."""
+    X, _, _, J, grad = _model_qp(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G, g,
+                                 scale, hessian, floor, sparse, to_csc, triu_rows, triu_cols,
+                                 n_dyn, q, lower, upper, Px, Ax)
+    return X, J, grad, np.isfinite(J) and finite_problem(q, lower, upper, P_update, Ax)
+
+
+@njit(cache=True, nogil=True)
+def _solved(qp_status):
+    """OSQP's solved, solved inaccurate or maximum iterations: a usable step."""
+    return qp_status == 1 or qp_status == 2 or qp_status == 7
+
+
+@njit(cache=True, nogil=True)
+def _meets_rows(G, g, U):
+    """Whether U meets the general rows G U <= g (to 1e-9 relative)."""
+    u = U.ravel()
+    for i in range(G.shape[0]):
+        if G[i] @ u > g[i] + 1e-9 * (1.0 + abs(g[i])):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _input_steps(dz, sol_x, input_columns, sparse):
+    """Copy the QP's scaled input steps into ``dz``; False if any is not finite."""
+    finite = True
+    for i in range(dz.size):
+        dz[i] = sol_x[input_columns[i]] if sparse else sol_x[i]
+        finite = finite and np.isfinite(dz[i])
+    return finite
+
+
+@njit(cache=True, nogil=True)
+def _stationary(gs, y, Gs, dz, feasible, J, settings):
+    """The KKT and minimal-step tests: ``(status, detail, kkt, step)``.
+
+    ``status`` is MAX_ITERATIONS while neither test ends the solve.
+    """
+    n = gs.size
+    kkt = np.abs(gs + y[:n] + Gs.T @ y[n:]).max()
+    step = np.abs(dz).max()
+    if feasible and kkt <= settings[KKT_TOL] * max(1.0, abs(J)):
+        return CONVERGED, 0, kkt, step
+    if feasible and step <= settings[STEP_TOL]:
+        return MINIMAL_STEP, STEP_SMALL, kkt, step
+    return MAX_ITERATIONS, 0, kkt, step
+
+
+@njit(cache=True, nogil=True)
+def _stop_after_step(alpha, step, J, J_try, last, late, settings):
+    """Whether the solve ends at the point the line search accepted: ``(stop, status, detail)``.
+
+    A full step this small leaves a smaller one for the next QP: stop rather than pay a
+    QP to confirm it. A cut step that no longer lowers the cost is the QP's own
+    inexactness: another QP would return it again. Then i_SQP,max and the deadline.
+    """
+    stalled = alpha < 1.0 and J - J_try <= settings[DECREASE_RTOL] * max(1.0, abs(J))
+    if step <= settings[STEP_TOL] or stalled:
+        return True, MINIMAL_STEP, STALLED if stalled else STEP_AFTER_SEARCH
+    if last:
+        return True, MAX_ITERATIONS, 0
+    if late:
+        return True, MAX_ITERATIONS, DEADLINE
+    return False, MAX_ITERATIONS, 0
+
+
+@njit(cache=True, nogil=True)
+def _line_search(model, data, x0, U, d, params, x_ref, u_ref, W, R, lb, ub, J, slope, feasible,
+                 settings):
+    """Backtracking Armijo search along ``d``: ``(accepted, alpha, U, X, J)`` at its end.
+
+    From an infeasible guess the first step is taken whole; it meets the linear rows.
+    """
+    nx = x0.size
+    alpha = 1.0
+    while alpha >= settings[MIN_ALPHA]:
+        U_try = np.minimum(np.maximum(U + alpha * d, lb), ub)
+        X_try = rollout(model, data, x0, U_try, params, nx)
+        J_try = cost(X_try, U_try, x_ref, u_ref, W, R)
+        sufficient = J_try <= J + settings[ARMIJO] * alpha * slope
+        if np.isfinite(J_try) and (not feasible or sufficient):
+            return True, alpha, U_try, X_try, J_try
+        alpha *= settings[BACKTRACK]
+    return False, alpha, U, U[:0], J
+
+
+@njit(cache=True, nogil=True)
 def sqp_loop(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G, g, scale, settings,
              max_iter, hessian, sparse, to_csc, triu_rows, triu_cols, input_columns, n_dyn,
              handle, info, sol_x, sol_y, q, lower, upper, Px, Ax, y_warm, qp_iters, times,
              deadline, clock):
-    """One SQP solve from ``U`` (feasible inside the bounds); see :class:`sqpmpc.sqp.SQPSolver`.
+    """One SQP solve from ``U`` (inside the bounds), as :meth:`sqpmpc.sqp.SQPSolver.solve`.
 
-    ``U`` and ``y_warm`` (the QP's dual warm start, updated by every usable QP) are
-    changed in place; ``qp_iters[i]`` receives QP i's ADMM iterations and ``times`` OSQP's
-    own update and solve seconds. With ``clock`` (clock_gettime's address, else 0) the
-    solve stops after the first iteration that ends past ``deadline`` (CLOCK_MONOTONIC
-    seconds). Returns ``(status, detail, iterations, X, J, kkt, step, alpha, slope,
-    qp_status, feasible)``, ``feasible`` for whether the initial U met the general rows.
+    ``U``, ``y_warm`` (the dual warm start), ``qp_iters`` and ``times`` (OSQP's seconds) are
+    written in place; ``clock`` (clock_gettime's address, or 0) enables ``deadline``
+    (CLOCK_MONOTONIC s). Returns ``(status, detail, iterations, X, J, kkt, step, alpha,
+    slope, qp_status, feasible)``, ``feasible`` for the initial U against the general rows.
     """
     N, nu = U.shape
-    n = N * nu
-    nx = x0.size
-    m = G.shape[0]
-    kkt_tol, step_tol = settings[KKT_TOL], settings[STEP_TOL]
-    rtol = settings[DECREASE_RTOL]
-    Gs = G * scale
-    feasible = True
-    for i in range(m):  # the initial guess against the general rows
-        if G[i] @ U.ravel() > g[i] + 1e-9 * (1.0 + abs(g[i])):
-            feasible = False
-    initial = feasible
-    x_warm = np.zeros(sol_x.size)
+    Gs, x_warm = G * scale, np.zeros(sol_x.size)
+    feasible = initial = _meets_rows(G, g, U)
     status, detail, kkt, step, alpha, slope, qp_status = MAX_ITERATIONS, 0, np.inf, 0.0, 1.0, 0.0, 0
-    P_update = Px if not sparse else Px[:0]
-    floor = settings[EIGEN_FLOOR]
-    X, _, _, J, grad = _model_qp(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G, g,
-                                 scale, hessian, floor, sparse, to_csc, triu_rows, triu_cols,
-                                 n_dyn, q, lower, upper, Px, Ax)
-    if not (np.isfinite(J) and np.isfinite(grad).all() and finite_problem(q, lower, upper,
-                                                                          P_update, Ax)):
+    P_update, floor = Px if not sparse else Px[:0], settings[EIGEN_FLOOR]  # P is fixed if sparse
+    X, J, grad, finite = _linearized(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G,
+                                     g, scale, hessian, floor, sparse, to_csc, triu_rows,
+                                     triu_cols, n_dyn, q, lower, upper, Px, Ax, P_update)
+    if not (finite and np.isfinite(grad).all()):
         return NUMERICAL_ERROR, 0, 0, X, J, kkt, step, alpha, slope, qp_status, feasible
-    iteration = 0
-    while iteration < max_iter:
-        iteration += 1
+    for iteration in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
         qp_status, qp_iters[iteration - 1] = solve_qp(handle, info, q, lower, upper, P_update,
                                                       Ax, y_warm, x_warm, times)
-        usable = qp_status == 1 or qp_status == 2 or qp_status == 7
-        dz = np.empty(n)
-        for i in range(n):
-            dz[i] = sol_x[input_columns[i]] if sparse else sol_x[i]
-            usable = usable and np.isfinite(dz[i])
-        if not usable:
+        dz = np.empty(N * nu)
+        if not (_input_steps(dz, sol_x, input_columns, sparse) and _solved(qp_status)):
             status = QP_FAILED
             break
         y_warm[:] = sol_y
-        y = sol_y[n_dyn:]
-        residual = grad * scale + y[:n] + Gs.T @ y[n:]
-        kkt = np.abs(residual).max()
-        step = np.abs(dz).max()
-        if feasible and kkt <= kkt_tol * max(1.0, abs(J)):
-            status = CONVERGED
-            break
-        if feasible and step <= step_tol:
-            status, detail = MINIMAL_STEP, STEP_SMALL
+        status, detail, kkt, step = _stationary(grad * scale, sol_y[n_dyn:], Gs, dz, feasible,
+                                                J, settings)
+        if status != MAX_ITERATIONS:
             break
         d = (dz * scale).reshape(N, nu)
         slope = grad @ d.ravel()
-        if feasible and -slope <= rtol * max(1.0, abs(J)):
+        if feasible and -slope <= settings[DECREASE_RTOL] * max(1.0, abs(J)):
             status, detail = MINIMAL_STEP, DECREASE_ROUNDING
             break
-        alpha = 1.0
-        accepted = False
-        while alpha >= settings[MIN_ALPHA]:
-            U_try = np.minimum(np.maximum(U + alpha * d, lb), ub)
-            X_try = rollout(model, data, x0, U_try, params, nx)
-            J_try = cost(X_try, U_try, x_ref, u_ref, W, R)
-            sufficient = J_try <= J + settings[ARMIJO] * alpha * slope
-            if np.isfinite(J_try) and (not feasible or sufficient):
-                accepted = True
-                break
-            alpha *= settings[BACKTRACK]
+        accepted, alpha, U_try, X_try, J_try = _line_search(
+            model, data, x0, U, d, params, x_ref, u_ref, W, R, lb, ub, J, slope, feasible,
+            settings)
         if not accepted:
             status = LINE_SEARCH_FAILED
             break
         U[:] = U_try
         feasible = True
-        stalled = alpha < 1.0 and J - J_try <= rtol * max(1.0, abs(J))
-        if step <= step_tol or stalled:
-            X, J = X_try, J_try
-            status, detail = MINIMAL_STEP, STALLED if stalled else STEP_AFTER_SEARCH
-            break
-        if iteration == max_iter:
+        late = clock != 0 and monotonic(clock) >= deadline
+        stop, status, detail = _stop_after_step(alpha, step, J, J_try, iteration == max_iter,
+                                                late, settings)
+        if stop:
             X, J = X_try, J_try
             break
-        if clock != 0 and monotonic(clock) >= deadline:
-            X, J = X_try, J_try
-            detail = DEADLINE
-            break
-        X, _, _, J, grad = _model_qp(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub, G,
-                                     g, scale, hessian, floor, sparse, to_csc, triu_rows,
-                                     triu_cols, n_dyn, q, lower, upper, Px, Ax)
-        if not (np.isfinite(J) and finite_problem(q, lower, upper, P_update, Ax)):
+        X, J, grad, finite = _linearized(model, data, x0, U, params, x_ref, u_ref, W, R, lb, ub,
+                                         G, g, scale, hessian, floor, sparse, to_csc, triu_rows,
+                                         triu_cols, n_dyn, q, lower, upper, Px, Ax, P_update)
+        if not finite:
             status = NUMERICAL_ERROR
             break
     return status, detail, iteration, X, J, kkt, step, alpha, slope, qp_status, initial

@@ -89,6 +89,47 @@ class SimulationResult:
         return np.abs(np.diff(tau, axis=0)).mean(axis=0)
 
 
+class _Recorder:
+    """The arrays of a run, sized at the first command (when the output sizes are known)."""
+
+    def __init__(self, steps: int, x0: np.ndarray) -> None:
+        self.x = np.empty((steps + 1, x0.size))
+        self.x[0] = x0
+        self.steps = steps
+        self.tau = self.thrusts = self.w = np.zeros((0, 0))
+        self.solve_ms = np.zeros(steps)
+        self.sqp_iter = np.zeros(steps, dtype=np.int64)
+        self.qp_iter = np.zeros(steps, dtype=np.int64)
+        self.status: list[str] = []
+        self.stats: list[StepStats] = []
+
+    def record(self, k: int, cmd, w: np.ndarray) -> None:
+        """Step k's command and disturbance."""
+        if k == 0:
+            self.tau = np.zeros((self.steps, cmd.tau.size))
+            self.thrusts = np.zeros((self.steps, cmd.thrusts.size))
+            self.w = np.zeros((self.steps, cmd.tau.size))
+        self.tau[k], self.thrusts[k], self.w[k] = cmd.tau, cmd.thrusts, w
+        self.solve_ms[k] = cmd.stats.solve_ms
+        self.sqp_iter[k], self.qp_iter[k] = cmd.stats.sqp_iter, cmd.stats.qp_iter
+        self.status.append(cmd.stats.status)
+        self.stats.append(cmd.stats)
+
+    def result(self, done: int, dt: float, reference: Reference, channels: Channels,
+               meta: dict, stop_reason: str) -> SimulationResult:
+        """The first ``done`` steps as a :class:`SimulationResult`."""
+        t_grid = np.arange(done + 1) * dt
+        x = self.x[:done + 1]
+        with np.errstate(all="ignore"):
+            x_d = reference.states(t_grid, x[0])
+        return SimulationResult(
+            t=t_grid, x=x, x_d=x_d, tau=self.tau[:done], thrusts=self.thrusts[:done],
+            disturbance=self.w[:done], solve_ms=self.solve_ms[:done],
+            sqp_iter=self.sqp_iter[:done], qp_iter=self.qp_iter[:done],
+            status=self.status[:done], stats=self.stats[:done], channels=channels,
+            meta=meta, stop_reason=stop_reason)
+
+
 def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], controller: Controller,
              reference: Reference, x0, steps: int, dt: float, *, channels: Channels,
              disturbance: Callable[[float], np.ndarray] | None = None,
@@ -105,53 +146,22 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     steps = positive_int(steps, "steps")
     dt = positive_float(dt, "dt (s)")
     x0 = as_array(x0, "initial state", (None,))
-    nx = x0.size
     disturbance = disturbance or NoDisturbance()
     controller.reset()
-    x = np.empty((steps + 1, nx))
-    x[0] = x0
-    # sized at the first command, when the controller's output sizes are known
-    tau = thrusts = w_log = np.zeros((0, 0))
-    solve_ms = np.zeros(steps)
-    sqp_iter = np.zeros(steps, dtype=np.int64)
-    qp_iter = np.zeros(steps, dtype=np.int64)
-    status: list[str] = []
-    stats: list[StepStats] = []
-    stop_reason = ""
-    k = 0
+    log = _Recorder(steps, x0)
+    stop_reason, done = "", 0
     try:
         for k in range(steps):
             t = k * dt
-            cmd = controller.command(t, x[k])
-            if k == 0:
-                n_tau, n_thr = cmd.tau.size, cmd.thrusts.size
-                tau = np.zeros((steps, n_tau))
-                thrusts = np.zeros((steps, n_thr))
-                w_log = np.zeros((steps, n_tau))
-            tau[k], thrusts[k] = cmd.tau, cmd.thrusts
-            w_log[k] = disturbance(t)
-            solve_ms[k] = cmd.stats.solve_ms
-            sqp_iter[k], qp_iter[k] = cmd.stats.sqp_iter, cmd.stats.qp_iter
-            status.append(cmd.stats.status)
-            stats.append(cmd.stats)
-            x[k + 1] = plant_step(x[k], cmd.tau + w_log[k])
+            cmd = controller.command(t, log.x[k])
+            log.record(k, cmd, disturbance(t))
+            log.x[k + 1] = plant_step(log.x[k], cmd.tau + log.w[k])
+            done = k + 1
             if progress is not None:
                 progress(1)
-            if not np.all(np.isfinite(x[k + 1])):
+            if not np.all(np.isfinite(log.x[k + 1])):
                 stop_reason = "non_finite_state"
-                k += 1
                 break
-        else:
-            k = steps
     except KeyboardInterrupt:
         stop_reason = "keyboard_interrupt"
-    done = k if stop_reason else steps
-    t_grid = np.arange(done + 1) * dt
-    x = x[:done + 1]
-    with np.errstate(all="ignore"):
-        x_d = reference.states(t_grid, x[0])
-    return SimulationResult(
-        t=t_grid, x=x, x_d=x_d, tau=tau[:done], thrusts=thrusts[:done],
-        disturbance=w_log[:done], solve_ms=solve_ms[:done], sqp_iter=sqp_iter[:done],
-        qp_iter=qp_iter[:done], status=status[:done], stats=stats[:done],
-        channels=channels, meta={"dt": dt, **(meta or {})}, stop_reason=stop_reason)
+    return log.result(done, dt, reference, channels, {"dt": dt, **(meta or {})}, stop_reason)
