@@ -113,7 +113,7 @@ def engine_step(horizon: int, backend: str = "osqp", rti: bool = False,
     """
 
     def make_step(reference):
-        nmpc = NMPC(FalconVehicle(), reference, horizon, backend, **options)
+        nmpc = NMPC(FalconVehicle(), reference, horizon=horizon, backend=backend, **options)
         # Untimed: loading the cached compiled kernels and the first OSQP setup, as the
         # peers' nlpsol construction is untimed too.
         nmpc.plan(0.0, X0)
@@ -498,7 +498,7 @@ from models.falcon import FALCON, FalconReference, FalconVehicle
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import NMPC
 imported = time.perf_counter()
-ctrl = NMPC(FalconVehicle(), FalconReference(trajectory_by_name("sine"), FALCON), 5)
+ctrl = NMPC(FalconVehicle(), FalconReference(trajectory_by_name("sine"), FALCON), horizon=5)
 built = time.perf_counter()
 ctrl.command(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]))
 done = time.perf_counter()
@@ -641,10 +641,10 @@ def profile(steps: int) -> dict:
     for name, compiled in (("nmpc", True), ("nmpc, Python loop", False), ("mdmpc", True)):
         ctrl: NMPC | MDMPC
         if name.startswith("nmpc"):
-            ctrl = NMPC(FalconVehicle(), reference, 5, safe_law=law, compiled=compiled)
+            ctrl = NMPC(FalconVehicle(), reference, horizon=5, law=law, compiled=compiled)
             solvers = [ctrl.solver]
         else:
-            ctrl = MDMPC(FalconVehicle(), reference, law, 5)
+            ctrl = MDMPC(FalconVehicle(), reference, law=law, horizon=5)
             solvers = [p.solver for p in ctrl.problems(5)]
         ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
         keys = ("linearize", "condense", "qp", "qp_update", "qp_solve", "line_search",

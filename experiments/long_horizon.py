@@ -16,6 +16,7 @@ from models.falcon.dynamics import FalconDynamics
 from models.trajectories import trajectory_by_name
 from sqpmpc import OCP, SQPSolver
 from sqpmpc.controllers import DMPC, MDMPC, NMPC
+from sqpmpc.controllers.distributed import AssumedThrusts
 from sqpmpc.sqp import SQPSettings
 
 X0 = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -35,18 +36,19 @@ def steady_error(controller: str, trajectory: str, horizon: int, steps: int = 30
     vehicle = FalconVehicle()
     vehicle.P = vehicle.P * terminal_scale  # an instance attribute: the class keeps P_PAPER
     law = Backstepping(reference)
-    ctrl = (DMPC(vehicle, reference, horizon, settings=settings, safe_law=law)
-            if controller == "dmpc" else MDMPC(vehicle, reference, law, horizon, settings=settings,
-                                               contraction=contraction))
+    ctrl = (DMPC(vehicle, reference, horizon=horizon, law=law, settings=settings)
+            if controller == "dmpc" else MDMPC(vehicle, reference, law=law, horizon=horizon,
+                                               settings=settings, contraction=contraction))
     x, errors = X0.copy(), []
     for k in range(steps):
         t = k * 0.1
         for _ in range(passes - 1):
-            if ctrl.tau_hat is None:
+            if ctrl.assumed is None:
                 break
             ctrl.command(t, x)
-            if ctrl.last_solution is not None:
-                ctrl.tau_hat = ctrl._tau_hat_previous = ctrl.last_solution.copy()
+            solution = ctrl.last_step.solution
+            if solution is not None:  # the next pass starts from this one's solution
+                ctrl.assumed = AssumedThrusts(solution.copy(), solution.copy())
         x = step(x, ctrl.command(t, x).tau)
         p = reference.states(np.array([t + 0.1]))[0]
         errors.append(np.hypot(x[0] - p[0], x[1] - p[1]))
@@ -61,7 +63,7 @@ def fixed_point(horizon: int, t: float = 20.0, passes: int = 60) -> dict[str, fl
     """
     reference = FalconReference(trajectory_by_name("sine"), FALCON, t + 20)
     vehicle, law = FalconVehicle(), Backstepping(FalconReference(trajectory_by_name("sine")))
-    nmpc, x = NMPC(vehicle, reference, horizon, safe_law=law), X0.copy()
+    nmpc, x = NMPC(vehicle, reference, horizon=horizon, law=law), X0.copy()
     for k in range(round(t / 0.1)):
         x = step(x, nmpc.command(k * 0.1, x).tau)
     x_ref = reference.states(t + np.arange(horizon + 1) * 0.1, x)
@@ -69,18 +71,16 @@ def fixed_point(horizon: int, t: float = 20.0, passes: int = 60) -> dict[str, fl
     ocp = OCP(FalconDynamics(FALCON, 0.1, np.eye(3)), horizon, vehicle.Q,
               np.eye(3) * vehicle.r_weight, vehicle.P, np.full(3, -limit), np.full(3, limit))
     central = SQPSolver(ocp, "osqp", TIGHT).solve(x, x_ref)
-    dmpc = DMPC(vehicle, reference, horizon, settings=TIGHT, safe_law=law)
+    dmpc = DMPC(vehicle, reference, horizon=horizon, law=law, settings=TIGHT)
     dmpc.command(t, x)  # step 1 of Algorithm 1 and one pass
-    assert dmpc.tau_hat is not None
-    tau, previous = dmpc.tau_hat, dmpc.tau_hat.copy()
+    assert dmpc.assumed is not None
+    tau, previous = dmpc.assumed.current.copy(), dmpc.assumed.current.copy()
     for _ in range(passes):
         previous = tau.copy()
         for prob in dmpc.problems(horizon):
-            i = prob.sub.input
-            F, _, _ = dmpc._solve(prob, x, x_ref, tau, vehicle.rollout(x, tau), None, None,
-                                  None, tau[:, i:i + 1], None)
+            F = dmpc.solve_subproblem(prob, x, x_ref, tau)
             if F is not None:
-                tau[:, i] = F
+                tau[:, prob.sub.input] = F
 
     def position_error(forces):
         X = vehicle.rollout(x, forces)

@@ -128,17 +128,18 @@ def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: Falco
     if config.controller == "bsc":
         return BacksteppingController(vehicle, law)
     if config.controller == "nmpc":
-        return NMPC(vehicle, reference, N, backend, safe_law=law, formulation=form,
+        return NMPC(vehicle, reference, horizon=N, law=law, backend=backend, formulation=form,
                     hessian=hessian, rti=config.rti)
     if config.controller == "dmpc":
-        return DMPC(vehicle, reference, N, backend, delayed_neighbours=config.delayed_neighbours,
-                    parallel=config.parallel, safe_law=law, formulation=form, hessian=hessian)
+        return DMPC(vehicle, reference, horizon=N, law=law, backend=backend, formulation=form,
+                    hessian=hessian, delayed_neighbours=config.delayed_neighbours,
+                    parallel=config.parallel)
     if config.controller == "mdmpc":
-        return MDMPC(vehicle, reference, law, N, backend, formulation=form, hessian=hessian,
-                     contraction=config.contraction)
-    return RDMPC(vehicle, reference, law, N, backend, t_max=config.time_budget,
-                 adapt_horizon=config.adapt_horizon, apply_late=config.apply_late,
-                 formulation=form, hessian=hessian, contraction=config.contraction)
+        return MDMPC(vehicle, reference, law=law, horizon=N, backend=backend, formulation=form,
+                     hessian=hessian, contraction=config.contraction)
+    return RDMPC(vehicle, reference, law=law, horizon=N, backend=backend, formulation=form,
+                 hessian=hessian, contraction=config.contraction, t_max=config.time_budget,
+                 adapt_horizon=config.adapt_horizon, apply_late=config.apply_late)
 
 
 def vehicle_class(name: str) -> type[FalconVehicle]:

@@ -22,7 +22,8 @@ def solve_once(trajectory: str, time: float, state, horizon: int, backend: str =
     reference = FalconReference(trajectory_by_name(trajectory), FALCON,
                                 duration=time + (horizon + 1) * vehicle.dt + 1.0)
     settings = SQPSettings(max_iter=positive_int(max_sqp_iter, "max-sqp-iter"))
-    nmpc = NMPC(vehicle, reference, horizon, backend, settings, formulation=formulation)
+    nmpc = NMPC(vehicle, reference, horizon=horizon, backend=backend, settings=settings,
+                formulation=formulation)
     result = nmpc.plan(time, x0)
     return {
         "status": result.status.value,

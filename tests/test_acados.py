@@ -20,7 +20,7 @@ def test_acados_and_the_engine_give_the_same_first_thrusts(horizon, tmp_path):
 
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    nmpc, x = NMPC(vehicle, reference, horizon), np.array([0.5, 0, 0, 0, 0, 0.0])
+    nmpc, x = NMPC(vehicle, reference, horizon=horizon), np.array([0.5, 0, 0, 0, 0, 0.0])
     for k in range(50):  # a state of the closed loop, thrusts off their limits
         x = step(x, nmpc.command(k * 0.1, x).tau)
     t = 5.0

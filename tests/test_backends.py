@@ -11,7 +11,7 @@ from sqpmpc.qp import ClarabelBackend, DAQPBackend, OSQPBackend, available_backe
 
 def _first_thrusts(backend, steps=40):
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
-    ctrl = NMPC(FalconVehicle(), reference, 5, backend)
+    ctrl = NMPC(FalconVehicle(), reference, horizon=5, backend=backend)
     x, out, iterations = np.array([0.5, 0, 0, 0, 0, 0.0]), [], []
     for k in range(steps):
         cmd = ctrl.command(k * 0.1, x)

@@ -33,7 +33,7 @@ def _loop(controller, steps):
 @pytest.mark.parametrize("horizon, formulation", [(5, "condensed"), (20, "sparse")])
 def test_compiled_nmpc_closed_loop_equals_the_python_loop(horizon, formulation):
     reference = _reference()
-    runs = [_loop(NMPC(FalconVehicle(), reference, horizon, formulation=formulation,
+    runs = [_loop(NMPC(FalconVehicle(), reference, horizon=horizon, formulation=formulation,
                        compiled=compiled), 30) for compiled in (True, False)]
     for (u_c, sqp_c, qp_c, st_c), (u_p, sqp_p, qp_p, st_p) in zip(*runs, strict=True):
         assert (sqp_c, qp_c, st_c) == (sqp_p, qp_p, st_p)
@@ -43,8 +43,8 @@ def test_compiled_nmpc_closed_loop_equals_the_python_loop(horizon, formulation):
 def test_compiled_mdmpc_with_its_contraction_rows_equals_the_python_loop():
     reference = _reference()
     law = Backstepping(reference)
-    compiled = MDMPC(FalconVehicle(), reference, law, 5)
-    python = MDMPC(FalconVehicle(), reference, law, 5)
+    compiled = MDMPC(FalconVehicle(), reference, law=law, horizon=5)
+    python = MDMPC(FalconVehicle(), reference, law=law, horizon=5)
     for prob in python.problems(5):
         prob.solver = SQPSolver(prob.ocp, "osqp", prob.solver.settings, "condensed",
                                 compiled=False)
@@ -173,7 +173,7 @@ def test_rti_nmpc_tracks_like_full_sqp():
     errors = []
     for rti in (False, True):
         x = X0.copy()
-        ctrl = NMPC(FalconVehicle(), reference, 5, rti=rti)
+        ctrl = NMPC(FalconVehicle(), reference, horizon=5, rti=rti)
         err = []
         for k in range(60):
             cmd = ctrl.command(k * 0.1, x)

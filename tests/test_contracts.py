@@ -63,7 +63,7 @@ def test_the_line_search_cuts_a_step_that_overshoots_and_keeps_sufficient_decrea
 
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    nmpc, x = NMPC(vehicle, reference, 5), np.array([0.5, 0, 0, 0, 0, 0.0])
+    nmpc, x = NMPC(vehicle, reference, horizon=5), np.array([0.5, 0, 0, 0, 0, 0.0])
     for k in range(50):
         x = step(x, nmpc.command(k * 0.1, x).tau)
     ocp = centralized_ocp(vehicle, 5)

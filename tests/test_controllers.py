@@ -46,7 +46,7 @@ def test_a_command_beyond_the_limits_is_recorded_and_not_applied():
     vehicle = FalconVehicle(force_limit=480.0)  # the thrusters allocate at most ~318 N
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
     law = Backstepping(reference)
-    result = simulate(lambda x, tau: step(x, tau), DMPC(vehicle, reference, 5, safe_law=law),
+    result = simulate(lambda x, tau: step(x, tau), DMPC(vehicle, reference, horizon=5, law=law),
                       reference, np.array([2.0, -2.0, 1.5, 0.0, 0.0, 0.0]), 40, 0.1,
                       channels=vehicle.channels)
     excessive = result.preclip_excess > 1e-6
@@ -102,15 +102,15 @@ def test_dmpc_assumed_trajectories_are_the_shifted_solutions():
     dmpc.reset()
     dmpc.command(0.0, x)
     for k in range(1, 4):
-        previous_hat = dmpc.tau_hat.copy()
+        previous_hat = dmpc.assumed.current.copy()
         x = vehicle.step(x, vehicle.generalize(vehicle.allocate(previous_hat[0])))
         dmpc.command(k * 0.1, x)
         # Step 3: the assumed states integrate the assumed thrusts from the measured state.
-        for X_hat in dmpc.last_assumed_states:
+        for X_hat in dmpc.last_step.assumed_states:
             np.testing.assert_allclose(X_hat, vehicle.rollout(x, previous_hat), rtol=1e-12)
         # (16): the new assumed thrusts are the shifted solutions of this step.
-        np.testing.assert_array_equal(dmpc.tau_hat, shift(dmpc.last_solution))
-        assert np.all(dmpc.tau_hat[-1] == dmpc.tau_hat[-2])
+        np.testing.assert_array_equal(dmpc.assumed.current, shift(dmpc.last_step.solution))
+        assert np.all(dmpc.assumed.current[-1] == dmpc.assumed.current[-2])
 
 
 def test_dmpc_with_delayed_neighbours_tracks():
@@ -136,7 +136,7 @@ def test_rdmpc_lowers_and_raises_the_iteration_cap():
     ctrl = RDMPC(
         vehicle,
         reference,
-        Backstepping(reference),
+        law=Backstepping(reference),
         horizon=5,
         t_max=0.1,
         i_max=500,
@@ -164,7 +164,7 @@ def test_rdmpc_cap_never_drops_below_one_and_horizon_adapts():
     ctrl = RDMPC(
         vehicle,
         reference,
-        Backstepping(reference),
+        law=Backstepping(reference),
         horizon=5,
         i_max=15,
         adapt_horizon=True,
@@ -193,7 +193,7 @@ def test_concurrent_subproblems_refuse_a_shared_backend_instance():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     with pytest.raises(InvalidParameterError, match="backend name"):
-        DMPC(vehicle, reference, 5, OSQPBackend(), parallel=True)
+        DMPC(vehicle, reference, horizon=5, backend=OSQPBackend(), parallel=True)
 
 
 def test_rdmpc_stops_between_subproblems_at_its_deadline_with_the_feasible_start():
@@ -201,7 +201,7 @@ def test_rdmpc_stops_between_subproblems_at_its_deadline_with_the_feasible_start
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     law = Backstepping(reference)
     clock = FakeClock()
-    ctrl = RDMPC(vehicle, reference, law, horizon=5, t_max=1.0, clock=clock,
+    ctrl = RDMPC(vehicle, reference, law=law, horizon=5, t_max=1.0, clock=clock,
                  deadline_fraction=0.35)
     x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
     ctrl.command(0.0, x)  # step 1 (the centralized solve) and a first update, on time
@@ -238,3 +238,17 @@ def test_a_solve_past_its_deadline_stops_after_one_iteration(compiled):
     assert late.sqp_iterations == 1 and late.status.value == "max_iterations"
     assert late.message == "stopped at the deadline after 1 QPs"
     assert late.status.usable and np.all(np.abs(late.U) <= 500.0)
+
+
+def test_every_mpc_controller_takes_the_same_keywords_in_one_order():
+    import inspect
+
+    from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC
+
+    shared = ["horizon", "law", "backend", "settings", "formulation", "hessian"]
+    for cls in (NMPC, DMPC, MDMPC, RDMPC):
+        params = list(inspect.signature(cls).parameters.values())
+        assert [p.name for p in params[:2]] == ["vehicle", "reference"], cls
+        assert all(p.kind is p.KEYWORD_ONLY for p in params[2:]), cls
+        names = [p.name for p in params[2:]]
+        assert names[:len(shared)] == shared, (cls, names)

@@ -73,9 +73,9 @@ def test_faulty_backend_gives_valid_commands_and_counts_faults(mode, kind):
     law = Backstepping(reference)
     backend = FaultyBackend(mode)
     ctrl = (
-        NMPC(vehicle, reference, 5, backend, safe_law=law)
+        NMPC(vehicle, reference, horizon=5, law=law, backend=backend)
         if kind == "nmpc"
-        else MDMPC(vehicle, reference, law, 5, backend)
+        else MDMPC(vehicle, reference, law=law, horizon=5, backend=backend)
     )
     result = _loop(ctrl)
     assert backend.faults > 0
@@ -147,8 +147,8 @@ def test_an_overrun_time_budget_applies_the_safe_command_and_is_counted():
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     law = Backstepping(reference)
     slow = SlowBackend(cost=0.02)  # six QPs exceed t_max = 0.1 s, three (i_SQP,max = 1) do not
-    ctrl = RDMPC(vehicle, reference, law, 5, slow, t_max=0.1, delta_i1=200, clock=slow.clock,
-                 stop_at_deadline=False)
+    ctrl = RDMPC(vehicle, reference, law=law, horizon=5, backend=slow, t_max=0.1, delta_i1=200,
+                 clock=slow.clock, stop_at_deadline=False)
     result = simulate(
         lambda x, tau: step(x, tau), ctrl, reference, np.array([0.5, 0, 0, 0, 0, 0.0]), 60, 0.1,
         channels=vehicle.channels,
@@ -168,10 +168,10 @@ def test_a_late_step_applies_what_was_ready_on_time():
     law = Backstepping(reference)
     x = np.array([0.5, 0, 0, 0, 0, 0.0])
     slow = SlowBackend(cost=0.0)
-    ctrl = RDMPC(vehicle, reference, law, 5, slow, t_max=0.1, clock=slow.clock,
+    ctrl = RDMPC(vehicle, reference, law=law, horizon=5, backend=slow, t_max=0.1, clock=slow.clock,
                  stop_at_deadline=False)
     ctrl.command(0.0, x)
-    ready = ctrl.tau_hat.copy()  # the shifted solution of step 0
+    ready = ctrl.assumed.current.copy()  # the shifted solution of step 0
     slow.cost = 1.0
     cmd = ctrl.command(0.1, x)
     assert cmd.stats.status == "fallback:time_budget"
@@ -210,7 +210,7 @@ def test_nan_from_the_model_gives_the_safe_command():
 
     vehicle = PoisonedFalcon()
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
-    result = _loop(NMPC(vehicle, reference, 5, safe_law=Backstepping(reference)))
+    result = _loop(NMPC(vehicle, reference, horizon=5, law=Backstepping(reference)))
     assert vehicle.model.faults > 0
     assert summarize(result)["fallbacks"].get("numerical_error", 0) > 0
     _assert_safe(result)

@@ -36,17 +36,18 @@ def _controllers():
         BacksteppingController(VEHICLE, LAW),
         NMPC(VEHICLE, REFERENCE),
         DMPC(VEHICLE, REFERENCE),
-        MDMPC(VEHICLE, REFERENCE, LAW),
-        RDMPC(VEHICLE, REFERENCE, LAW),
+        MDMPC(VEHICLE, REFERENCE, law=LAW),
+        RDMPC(VEHICLE, REFERENCE, law=LAW),
     ]
 
 
 # (what is wrong, the call, the error class, fragments: what was given and how to fix it)
 API_CASES = [
-    ("N < 1", lambda: NMPC(VEHICLE, REFERENCE, 0), InvalidParameterError, ["got 0", "at least 1"]),
+    ("N < 1", lambda: NMPC(VEHICLE, REFERENCE, horizon=0), InvalidParameterError,
+     ["got 0", "at least 1"]),
     (
         "N not an integer",
-        lambda: MDMPC(VEHICLE, REFERENCE, LAW, 2.5),
+        lambda: MDMPC(VEHICLE, REFERENCE, law=LAW, horizon=2.5),
         InvalidParameterError,
         ["got 2.5", "whole number"],
     ),
@@ -138,7 +139,7 @@ API_CASES = [
     ),
     (
         "unknown backend",
-        lambda: NMPC(VEHICLE, REFERENCE, 5, "gurobi"),
+        lambda: NMPC(VEHICLE, REFERENCE, horizon=5, backend="gurobi"),
         UnknownNameError,
         ["'gurobi'", "installed: osqp"],
     ),
@@ -162,7 +163,7 @@ API_CASES = [
     ),
     (
         "rDMPC budget <= 0",
-        lambda: RDMPC(VEHICLE, REFERENCE, LAW, t_max=0.0),
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, t_max=0.0),
         InvalidParameterError,
         ["t_max", "got 0.0"],
     ),

@@ -11,7 +11,8 @@ import itertools
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,6 +45,70 @@ class _Subproblem:
         self.solver = SQPSolver(self.ocp, backend, settings, formulation, hessian)
 
 
+@dataclass(frozen=True)
+class AssumedThrusts:
+    """The assumed generalized thrusts of (16), carried from one step to the next."""
+
+    current: np.ndarray  #: tau_hat, (N, n_force): the shifted last solution
+    previous: np.ndarray  #: the step before's, read with delayed neighbours (Figs 11-12)
+
+    def fit(self, horizon: int) -> AssumedThrusts:
+        """Truncated or extended (repeating the last stage) to N stages."""
+        def fit(tau):
+            if tau.shape[0] >= horizon:
+                return tau[:horizon].copy()
+            return np.vstack([tau, np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)])
+        return AssumedThrusts(fit(self.current), fit(self.previous))
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one distributed step computed, for inspection: nothing reads it to decide."""
+
+    assumed_states: tuple[np.ndarray, ...] = ()  #: X_hat of each subsystem solved
+    #: mDMPC: per subsystem, (c_i, bound, relaxed) of the paper's row or
+    #: (lower, upper, relaxed) of the sampled interval
+    contraction: tuple[tuple[float, float, bool], ...] = ()
+    solution: np.ndarray | None = None  #: tau* (N, n_force), when it was applied
+
+
+class _Job(NamedTuple):
+    """One subproblem solve of a step."""
+
+    prob: _Subproblem
+    x: np.ndarray
+    x_ref: np.ndarray
+    tau_hat: np.ndarray  #: the assumed thrusts this subsystem sees
+    X_hat: np.ndarray  #: the assumed states under them
+    u_ref: np.ndarray | None  #: the cost's reference input (mDMPC: F_d)
+    G: np.ndarray | None  #: contraction rows
+    g: np.ndarray | None
+    U0: np.ndarray  #: initial guess
+    max_iter: int | None
+
+
+class _Solved(NamedTuple):
+    """A step's subproblem solutions and what they took."""
+
+    tau_star: np.ndarray  #: (N, n_force)
+    subproblems: list[SubproblemStats]
+    failures: list[str]  #: a reason per failed subproblem
+    relaxed: bool  #: a contraction row was relaxed
+    section_ms: float  #: wall time of the solves
+    record: StepRecord
+
+
+class _Draft(NamedTuple):
+    """A step's command before its statistics are built."""
+
+    thrusts: np.ndarray
+    forces: np.ndarray | None  #: the computed generalized thrust, None after a fallback
+    computed: np.ndarray | None  #: thrusts computed but replaced, for the pre-clip record
+    status: str
+    solved: _Solved
+    start: float  #: time.perf_counter() at the step's start
+
+
 class DMPC:
     """Algorithm 1: the subproblems (13)-(15), independent within a step.
 
@@ -53,8 +118,14 @@ class DMPC:
         Model and desired trajectory.
     horizon : int
         N.
+    law : LyapunovDesign, optional
+        Auxiliary law for the safe command.
     backend, settings
         QP backend and SQP settings for every subproblem.
+    formulation : str
+        QP formulation of every subproblem and of step 1 (see :class:`NMPC`).
+    hessian : str
+        Hessian of every subproblem's QPs (see :class:`NMPC`).
     delayed_neighbours : bool
         Figs 11-12: each subsystem builds its assumed trajectory from its neighbours'
         solutions of the previous sampling time, its own from the current one.
@@ -63,22 +134,18 @@ class DMPC:
         worker threads draw them from one queue. The compiled SQP path releases the GIL,
         so the solves overlap; the result is the sequential one, bit for bit. Each step
         records ``handoff_ms``, its wall time beyond the slowest subproblem.
-    safe_law : LyapunovDesign, optional
-        Auxiliary law for the safe command.
-    formulation : str
-        QP formulation of every subproblem and of step 1 (see :class:`NMPC`).
-    hessian : str
-        Hessian of every subproblem's QPs (see :class:`NMPC`).
+
+    ``assumed`` holds the assumed thrusts between steps; ``last_step`` records what the
+    last step computed.
     """
 
     name = "dmpc"
-    sequential = False
 
-    def __init__(self, vehicle: Vehicle, reference: Reference, horizon: int = 5,
-                 backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
-                 delayed_neighbours: bool = False, parallel: bool = False,
-                 safe_law: LyapunovDesign | None = None, formulation: str = "auto",
-                 hessian: str = "gauss-newton") -> None:
+    def __init__(self, vehicle: Vehicle, reference: Reference, *, horizon: int = 5,
+                 law: LyapunovDesign | None = None, backend: str | QPBackend = "osqp",
+                 settings: SQPSettings | None = None, formulation: str = "auto",
+                 hessian: str = "gauss-newton", delayed_neighbours: bool = False,
+                 parallel: bool = False) -> None:
         self.vehicle = vehicle
         self.hessian = hessian
         self.reference = reference
@@ -91,16 +158,17 @@ class DMPC:
             raise InvalidParameterError(
                 "parallel=True needs a backend name (e.g. 'osqp'), got the instance "
                 f"{backend!r}: the concurrent subproblems would share one QP workspace")
-        self.law = safe_law
+        self.law = law
         self.formulation = formulation
-        self.safe = SafeCommand(vehicle, safe_law)
+        self.safe = SafeCommand(vehicle, law)
         self._problems: dict[int, list[_Subproblem]] = {}
         self._init: dict[int, NMPC] = {}
         workers = min(len(vehicle.subsystems), os.cpu_count() or 1) - 1
         self._pool = (ThreadPoolExecutor(workers, thread_name_prefix="sqpmpc-subproblem")
                       if self.parallel and workers > 0 else None)
         self._workers = workers
-        self.reset()
+        self.assumed: AssumedThrusts | None = None  #: None until step 1 solves (7)
+        self.last_step = StepRecord()
 
     def close(self) -> None:
         """Stop the worker threads of ``parallel=True`` (idempotent)."""
@@ -133,20 +201,18 @@ class DMPC:
     def centralized(self, horizon: int) -> NMPC:
         """Step 1: the centralized problem (7) that initializes the assumed thrusts."""
         if horizon not in self._init:
-            self._init[horizon] = NMPC(self.vehicle, self.reference, horizon, self.backend,
-                                       self.settings, self.law, self.formulation)
+            self._init[horizon] = NMPC(self.vehicle, self.reference, horizon=horizon,
+                                       law=self.law, backend=self.backend,
+                                       settings=self.settings, formulation=self.formulation)
         return self._init[horizon]
 
     def reset(self) -> None:
         """Forget the assumed trajectories; the next step solves (7) again."""
-        self.tau_hat: np.ndarray | None = None
-        self._tau_hat_previous: np.ndarray | None = None
-        self.last_assumed_states: list[np.ndarray] = []
-        self.last_solution: np.ndarray | None = None  #: tau* of the last step, (N, n_force)
-        self._section_ms = 0.0  #: wall time of the last step's subproblem solves (ms)
+        self.assumed = None
+        self.last_step = StepRecord()
 
     # -- one step ---------------------------------------------------------------------
-    def _initialize(self, t: float, x: np.ndarray, horizon: int) -> None:
+    def _initialize(self, t: float, x: np.ndarray, horizon: int) -> AssumedThrusts:
         nmpc = self.centralized(horizon)
         nmpc.reset()
         try:
@@ -154,25 +220,37 @@ class DMPC:
             thrusts = result.U if result.status.usable else nmpc.initial_guess(t)
         except SQPMPCError:  # the assumed thrusts then start from B+ tau_d
             thrusts = nmpc.initial_guess(t)
-        self.tau_hat = self.vehicle.generalize(thrusts)
-        self._tau_hat_previous = self.tau_hat.copy()
+        tau = self.vehicle.generalize(thrusts)
+        return AssumedThrusts(tau, tau.copy())
 
-    def assumed_forces(self, sub_index: int) -> np.ndarray:
+    def assumed_forces(self, assumed: AssumedThrusts, sub_index: int) -> np.ndarray:
         """tau_hat seen by one subsystem: (16), or with delayed neighbours for Figs 11-12."""
-        assert self.tau_hat is not None and self._tau_hat_previous is not None  # after step 1
         if not self.delayed_neighbours:
-            return self.tau_hat
-        tau = shift(self._tau_hat_previous)
-        tau[:, sub_index] = self.tau_hat[:, sub_index]
+            return assumed.current
+        tau = shift(assumed.previous)
+        tau[:, sub_index] = assumed.current[:, sub_index]
         return tau
 
-    def _solve(self, prob: _Subproblem, x, x_ref, tau_hat, X_hat, u_ref, G, g, U0, max_iter,
-               deadline: float | None = None):
-        params = np.hstack([X_hat[:-1], tau_hat])
+    def solve_subproblem(self, prob: _Subproblem, x: np.ndarray, x_ref: np.ndarray,
+                         tau_hat: np.ndarray) -> np.ndarray | None:
+        """One subproblem of (13)-(15) against the assumed thrusts ``tau_hat`` (N, n_force).
+
+        Its assumed states integrate ``tau_hat`` from ``x``, its guess is its own column.
+        Returns the subsystem's thrust sequence, or None if the solve failed.
+        """
+        i = prob.sub.input
+        job = _Job(prob, x, x_ref, tau_hat, self.vehicle.rollout(x, tau_hat), None, None,
+                   None, tau_hat[:, i:i + 1], None)
+        return self._solve(job)[0]
+
+    def _solve(self, job: _Job, deadline: float | None = None):
+        prob = job.prob
+        params = np.hstack([job.X_hat[:-1], job.tau_hat])
         start = time.perf_counter()
         try:
-            result = prob.solver.solve(x[prob.idx], x_ref[:, prob.idx], u_ref, params, G, g,
-                                       U0, max_iter, check=False, deadline=deadline)
+            result = prob.solver.solve(job.x[prob.idx], job.x_ref[:, prob.idx], job.u_ref,
+                                       params, job.G, job.g, job.U0, job.max_iter, check=False,
+                                       deadline=deadline)
         except SQPMPCError:
             result = None
         elapsed = (time.perf_counter() - start) * 1e3
@@ -183,74 +261,85 @@ class DMPC:
     def command(self, t: float, x: np.ndarray) -> Command:
         """Algorithm 1, steps 2-6 (after step 1 at the first call)."""
         t, x = measurement(t, x, self.vehicle.nx)
-        return self._step(t, x, self.horizon, None)
+        return self._finish(self._plan(t, x, self.horizon, None))
 
-    def _step(self, t, x, horizon, max_iter) -> Command:
+    def _plan(self, t, x, horizon, max_iter) -> _Draft:
+        """Steps 2-5: the subproblems, the command, the next assumed thrusts."""
         start = time.perf_counter()
-        if self.tau_hat is None or self.tau_hat.shape[0] != horizon:
-            if self.tau_hat is None:
-                self._initialize(t, x, horizon)
-            else:
-                self._resize(horizon)
+        if self.assumed is None:
+            self.assumed = self._initialize(t, x, horizon)
+        elif self.assumed.current.shape[0] != horizon:
+            self.assumed = self.assumed.fit(horizon)
         probs = self.problems(horizon)
         times = t + np.arange(horizon + 1) * self.vehicle.dt
         x_ref = self.reference.states(times, x)
         # A failed subproblem keeps its safe input (its shifted assumed thrust in DMPC, the
         # auxiliary law's first input in mDMPC, feasible by Theorem 1) and marks the step.
-        tau_star, subs, failures, relaxed = self._solve_all(t, x, times, x_ref, probs, max_iter)
+        solved = self._solve_all(t, x, times, x_ref, probs, max_iter, self.assumed)
+        tau_star, failures = solved.tau_star, solved.failures
         thrusts = self.vehicle.allocate(tau_star[0])
-        status = fallback(failures[0]) if failures else (RELAXED if relaxed else OK)
+        status = fallback(failures[0]) if failures else (RELAXED if solved.relaxed else OK)
         forces: np.ndarray | None = tau_star[0]  # the computed generalized thrust
         computed = None
         if not np.isfinite(tau_star).all() or not self.safe.valid(thrusts):
             computed, forces = thrusts, None
             thrusts = self._safe_thrusts(t, x)
             status = fallback(failures[0] if failures else "thrust_limit")
+            self.last_step = solved.record
         else:
-            self.last_solution = tau_star
-            self._tau_hat_previous = self.tau_hat
-            self.tau_hat = shift(tau_star)  # (16)
-        elapsed = (time.perf_counter() - start) * 1e3
-        slowest = max((s.solve_ms for s in subs), default=0.0)
-        extra = {"parallel_ms": slowest, "sequential_ms": sum(s.solve_ms for s in subs)}
-        if self._pool is not None:
-            extra["handoff_ms"] = self._section_ms - slowest
-        stats = StepStats(status=status, solve_ms=elapsed,
-                          sqp_iter=sum(s.sqp_iter for s in subs),
-                          qp_iter=sum(s.qp_iter for s in subs),
-                          flops_measured=sum(s.flops_measured for s in subs),
-                          flops_a_priori=sum(s.flops_a_priori for s in subs),
-                          subproblems=tuple(subs), extra=extra)
-        return self.safe.command(thrusts, stats, forces, self.vehicle.force_limit, computed)
+            self.last_step = replace(solved.record, solution=tau_star)
+            self.assumed = AssumedThrusts(shift(tau_star), self.assumed.current)  # (16)
+        return _Draft(thrusts, forces, computed, status, solved, start)
 
-    def _solve_all(self, t, x, times, x_ref, probs, max_iter):
+    def _finish(self, draft: _Draft, extra: dict[str, float] | None = None) -> Command:
+        """The command of ``draft``, its statistics built once, with ``extra`` among them."""
+        stats = self._stats_of_step(draft, extra)
+        return self.safe.command(draft.thrusts, stats, draft.forces, self.vehicle.force_limit,
+                                 draft.computed)
+
+    def _stats_of_step(self, draft: _Draft, extra: dict[str, float] | None) -> StepStats:
+        """The step's statistics: the subproblems' sums, the slowest one and the hand-off."""
+        elapsed = (time.perf_counter() - draft.start) * 1e3
+        solved = draft.solved
+        subs = solved.subproblems
+        slowest = max((s.solve_ms for s in subs), default=0.0)
+        timing = {"parallel_ms": slowest, "sequential_ms": sum(s.solve_ms for s in subs)}
+        if self._pool is not None:
+            timing["handoff_ms"] = solved.section_ms - slowest
+        return StepStats(status=draft.status, solve_ms=elapsed,
+                         sqp_iter=sum(s.sqp_iter for s in subs),
+                         qp_iter=sum(s.qp_iter for s in subs),
+                         flops_measured=sum(s.flops_measured for s in subs),
+                         flops_a_priori=sum(s.flops_a_priori for s in subs),
+                         subproblems=tuple(subs), extra={**timing, **(extra or {})})
+
+    def _solve_all(self, t, x, times, x_ref, probs, max_iter, assumed: AssumedThrusts) -> _Solved:
         """Step 3-4 of Algorithm 1: assumed trajectories, then the subproblems."""
         jobs = []
-        self.last_assumed_states = []
-        shared = None if self.delayed_neighbours else self.vehicle.rollout(x, self.tau_hat)
+        shared = None if self.delayed_neighbours else self.vehicle.rollout(x, assumed.current)
         for j, prob in enumerate(probs):
-            tau_hat = self.assumed_forces(j)
+            tau_hat = self.assumed_forces(assumed, j)
             # Step 3: one assumed trajectory for all, or one each with delayed neighbours.
             X_hat = shared if shared is not None else self.vehicle.rollout(x, tau_hat)
-            self.last_assumed_states.append(X_hat)
             U0 = tau_hat[:, prob.sub.input:prob.sub.input + 1]
-            jobs.append((prob, x, x_ref, tau_hat, X_hat, None, None, None, U0, max_iter))
+            jobs.append(_Job(prob, x, x_ref, tau_hat, X_hat, None, None, None, U0, max_iter))
         start = time.perf_counter()
         outcomes = self._concurrently(jobs) if self._pool is not None else [
-            self._solve(*job) for job in jobs]
-        self._section_ms = (time.perf_counter() - start) * 1e3
-        tau_star = np.empty_like(self.tau_hat)
+            self._solve(job) for job in jobs]
+        section_ms = (time.perf_counter() - start) * 1e3
+        tau_star = np.empty_like(assumed.current)
         subs, failures = [], []
         for job, (F, elapsed, result) in zip(jobs, outcomes, strict=True):
-            prob, tau_hat = job[0], job[3]
-            subs.append(self._stats(prob, result, elapsed, False))
+            i = job.prob.sub.input
+            subs.append(self._stats(job.prob, result, elapsed, False))
             if F is None:  # keep the subsystem's own assumed thrust, (16)
                 failures.append(self._reason(result))
-                F = tau_hat[:, prob.sub.input]
-            tau_star[:, prob.sub.input] = F
-        return tau_star, subs, failures, False
+                F = job.tau_hat[:, i]
+            tau_star[:, i] = F
+        record = StepRecord(assumed_states=tuple(job.X_hat for job in jobs))
+        return _Solved(tau_star, subs, failures, False, section_ms, record)
 
-    def _concurrently(self, jobs: list) -> list:
+    def _concurrently(self, jobs: list[_Job]) -> list:
         """Solve ``jobs`` on the calling thread and the workers, each job once, in any order."""
         assert self._pool is not None
         outcomes: list = [None] * len(jobs)
@@ -258,7 +347,7 @@ class DMPC:
 
         def drain() -> None:
             while (i := next(claims)) < len(jobs):
-                outcomes[i] = self._solve(*jobs[i])
+                outcomes[i] = self._solve(jobs[i])
 
         futures = [self._pool.submit(drain) for _ in range(self._workers)]
         drain()
@@ -279,10 +368,10 @@ class DMPC:
 
     def _safe_thrusts(self, t, x) -> np.ndarray:
         """The shifted assumed thrusts if still valid, else the auxiliary law (and re-init)."""
-        thrusts = self._keep(self.tau_hat)
+        thrusts = self._keep(None if self.assumed is None else self.assumed.current)
         if thrusts is not None:
             return thrusts
-        self.tau_hat = None
+        self.assumed = None
         return self.safe.auxiliary(t, x)
 
     def _keep(self, tau: np.ndarray | None) -> np.ndarray | None:
@@ -296,19 +385,8 @@ class DMPC:
         thrusts = self.vehicle.allocate(tau[0])
         if not self.safe.valid(thrusts):
             return None
-        self._tau_hat_previous = tau
-        self.tau_hat = shift(tau)
+        self.assumed = AssumedThrusts(shift(tau), tau)
         return thrusts
-
-    def _resize(self, horizon: int) -> None:
-        """Truncate or extend (repeating the last stage) the assumed thrusts to N stages."""
-        def fit(tau):
-            if tau.shape[0] >= horizon:
-                return tau[:horizon].copy()
-            pad = np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)
-            return np.vstack([tau, pad])
-        self.tau_hat = fit(self.tau_hat)
-        self._tau_hat_previous = fit(self._tau_hat_previous)
 
 
 #: Contraction constraints of mDMPC and rDMPC: the paper's (18d)-(20d), or the
@@ -339,18 +417,17 @@ class MDMPC(DMPC):
     """
 
     name = "mdmpc"
-    sequential = True
 
-    def __init__(self, vehicle: Vehicle, reference: Reference, law: LyapunovDesign,
-                 horizon: int = 5, backend: str | QPBackend = "osqp",
+    def __init__(self, vehicle: Vehicle, reference: Reference, *, horizon: int = 5,
+                 law: LyapunovDesign, backend: str | QPBackend = "osqp",
                  settings: SQPSettings | None = None, formulation: str = "auto",
                  hessian: str = "gauss-newton", contraction: str = "sampled") -> None:
         if contraction not in CONTRACTIONS:
             raise unknown_name("contraction form", contraction, CONTRACTIONS)
         self.contraction = contraction
         self.lyapunov: LyapunovDesign = law  #: the auxiliary law of the contraction rows
-        super().__init__(vehicle, reference, horizon, backend, settings, safe_law=law,
-                         formulation=formulation, hessian=hessian)
+        super().__init__(vehicle, reference, horizon=horizon, law=law, backend=backend,
+                         settings=settings, formulation=formulation, hessian=hessian)
 
     @property
     def contraction_rows(self) -> int:
@@ -376,31 +453,31 @@ class MDMPC(DMPC):
                                           horizon)
         return G, g, relaxed, (float(-g[1]), float(g[0]), relaxed)
 
-    def _solve_all(self, t, x, times, x_ref, probs, max_iter):
+    def _solve_all(self, t, x, times, x_ref, probs, max_iter, assumed: AssumedThrusts) -> _Solved:
         horizon = times.size - 1
         h, c, q = self._terms(t, x)
         tau_d = self.reference.forces(times[:-1])
-        tau_hat = self.tau_hat.copy()
+        tau_hat = assumed.current.copy()
         first = h.copy()  # first inputs: solved ones replace h as the sequence advances
         limit = self.vehicle.force_limit
         subs, failures, any_relaxed = [], [], False
-        self.last_assumed_states = []
-        self.last_contraction = []  #: per subsystem: (c_i, bound) or (lower, upper), relaxed
+        states, contraction = [], []
+        start = time.perf_counter()
         for prob in probs:
             i = prob.sub.input
             U0 = tau_hat[:, i:i + 1].copy()
             U0[0, 0] = min(max(float(h[i]), -limit), limit)  # feasible by Theorem 1
             G, g, relaxed, record = self._rows(i, h, c, q, first, horizon)
             any_relaxed |= relaxed
-            self.last_contraction.append(record)
+            contraction.append(record)
             if self._out_of_time():  # rDMPC's deadline: the feasible start, unsolved
                 F, elapsed, result = None, 0.0, None
                 failures.append("deadline")
             else:
                 X_hat = self.vehicle.rollout(x, tau_hat)
-                self.last_assumed_states.append(X_hat)
-                F, elapsed, result = self._solve(prob, x, x_ref, tau_hat, X_hat,
-                                                 tau_d[:, i:i + 1], G, g, U0, max_iter)
+                states.append(X_hat)
+                F, elapsed, result = self._solve(_Job(prob, x, x_ref, tau_hat, X_hat,
+                                                      tau_d[:, i:i + 1], G, g, U0, max_iter))
                 if F is None:
                     failures.append(self._reason(result))
             subs.append(self._stats(prob, result, elapsed, relaxed))
@@ -408,7 +485,9 @@ class MDMPC(DMPC):
                 F = np.clip(U0[:, 0], -limit, limit)
             tau_hat[:, i] = F
             first[i] = F[0]
-        return tau_hat, subs, failures, any_relaxed
+        record = StepRecord(assumed_states=tuple(states), contraction=tuple(contraction))
+        return _Solved(tau_hat, subs, failures, any_relaxed,
+                       (time.perf_counter() - start) * 1e3, record)
 
     def _out_of_time(self) -> bool:
         """mDMPC has no deadline; rDMPC stops between subproblems at its own."""
@@ -484,13 +563,13 @@ class RDMPC(MDMPC):
 
     name = "rdmpc"
 
-    def __init__(self, vehicle: Vehicle, reference: Reference, law: LyapunovDesign,
-                 horizon: int = 5, backend: str | QPBackend = "osqp",
-                 settings: SQPSettings | None = None, t_max: float = 0.1,
-                 i_max: int = 500, alpha: float = 0.5, delta_i1: int = 10, delta_i2: int = 10,
-                 adapt_horizon: bool = False, min_horizon: int = 1, clock=time.perf_counter,
-                 apply_late: bool = False, formulation: str = "auto",
+    def __init__(self, vehicle: Vehicle, reference: Reference, *, horizon: int = 5,
+                 law: LyapunovDesign, backend: str | QPBackend = "osqp",
+                 settings: SQPSettings | None = None, formulation: str = "auto",
                  hessian: str = "gauss-newton", contraction: str = "sampled",
+                 t_max: float = 0.1, i_max: int = 500, alpha: float = 0.5,
+                 delta_i1: int = 10, delta_i2: int = 10, adapt_horizon: bool = False,
+                 min_horizon: int = 1, clock=time.perf_counter, apply_late: bool = False,
                  stop_at_deadline: bool = True, deadline_fraction: float = 0.5) -> None:
         self.t_max = positive_float(t_max, "t_max (s)")
         self.i_max_initial = positive_int(i_max, "initial i_SQP,max")
@@ -502,8 +581,9 @@ class RDMPC(MDMPC):
         self.deadline_fraction = float(deadline_fraction)
         self._deadline = np.inf  #: this step's stop time on ``clock`` (s)
         self._stops = 0  #: deadline stops in this step
-        super().__init__(vehicle, reference, law, horizon, backend, settings, formulation,
-                         hessian, contraction)
+        super().__init__(vehicle, reference, law=law, horizon=horizon, backend=backend,
+                         settings=settings, formulation=formulation, hessian=hessian,
+                         contraction=contraction)
         if not 0.0 <= alpha < 1.0:
             raise InvalidParameterError(f"alpha must be in [0, 1), got {alpha!r}")
         self.alpha = float(alpha)
@@ -516,7 +596,7 @@ class RDMPC(MDMPC):
                 f"min_horizon ({min_horizon}) must not exceed the horizon N ({horizon})")
         self.clock = clock
         self.apply_late = bool(apply_late)
-        self.reset()
+        self.current_horizon = self.horizon  #: N in force (``adapt_horizon``)
 
     def reset(self) -> None:
         """Restart the adaptation at the initial i_SQP,max and the nominal N."""
@@ -547,17 +627,16 @@ class RDMPC(MDMPC):
         self._deadline = (start + self.deadline_fraction * self.t_max
                           if self.stop_at_deadline else np.inf)
         t, x = measurement(t, x, self.vehicle.nx)
-        on_time = self.tau_hat  # the step replaces tau_hat, never changes it in place
+        on_time = self.assumed  # the step replaces it, never changes it in place
         self._stops = 0
-        cmd = self._step(t, x, horizon, i_max)
+        draft = self._plan(t, x, horizon, i_max)
         t_proc = self.clock() - start
         if t_proc > self.t_max and not self.apply_late:
-            cmd = self._on_time_command(t, x, on_time, cmd.stats)
+            draft = self._on_time(t, x, on_time, draft)
         self.adapt(t_proc)
-        extra = {**cmd.stats.extra, "i_sqp_max": float(i_max), "horizon": float(horizon),
-                 "t_proc_ms": t_proc * 1e3, "t_max_ms": self.t_max * 1e3,
-                 "deadline_stops": float(self._stops)}
-        return Command(cmd.tau, cmd.thrusts, replace(cmd.stats, extra=extra))
+        return self._finish(draft, {"i_sqp_max": float(i_max), "horizon": float(horizon),
+                                    "t_proc_ms": t_proc * 1e3, "t_max_ms": self.t_max * 1e3,
+                                    "deadline_stops": float(self._stops)})
 
     def _out_of_time(self) -> bool:
         if self._deadline == np.inf:  # no stop: leave the clock alone
@@ -567,24 +646,24 @@ class RDMPC(MDMPC):
             return True
         return False
 
-    def _solve(self, prob, x, x_ref, tau_hat, X_hat, u_ref, G, g, U0, max_iter,
-               deadline: float | None = None):
+    def _solve(self, job: _Job, deadline: float | None = None):
         """A subproblem that stops at the deadline between its SQP iterations (real clock)."""
         real_clock = self.clock is time.perf_counter and np.isfinite(self._deadline)
-        F, elapsed, result = super()._solve(prob, x, x_ref, tau_hat, X_hat, u_ref, G, g, U0,
-                                            max_iter, self._deadline if real_clock else None)
+        F, elapsed, result = super()._solve(job, self._deadline if real_clock else None)
         if result is not None and result.message.startswith("stopped at the deadline"):
             self._stops += 1
         return F, elapsed, result
 
-    def _on_time_command(self, t, x, on_time, stats: StepStats) -> Command:
-        """The command that was ready at t.
+    def _on_time(self, t, x, on_time: AssumedThrusts | None, late: _Draft) -> _Draft:
+        """The command that was ready at t, in place of the late one.
 
         The shifted previous solution if it still meets the bounds and this form's
         contraction condition, else the clipped auxiliary law.
         """
-        contracts = on_time is not None and self.contracts(t, x, on_time[0])
-        thrusts = self._keep(on_time) if contracts else None
+        ready = None if on_time is None else on_time.current
+        contracts = ready is not None and self.contracts(t, x, ready[0])
+        thrusts = self._keep(ready) if contracts else None
         if thrusts is None:  # the late solution, shifted, stays the next assumed trajectory
             thrusts = self.safe.auxiliary(t, x)
-        return self.safe.command(thrusts, replace(stats, status=fallback("time_budget")))
+        return late._replace(thrusts=thrusts, forces=None, computed=None,
+                             status=fallback("time_budget"))

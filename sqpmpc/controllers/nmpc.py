@@ -61,18 +61,21 @@ def controller_settings(settings: SQPSettings | None) -> SQPSettings:
 class NMPC:
     """Centralized NMPC: four thrusts a stage, |u_i| <= thrust limit, tau = B u in (5).
 
+    Every MPC controller takes the vehicle and the reference, then keywords in one order:
+    horizon, law, backend, settings, formulation, hessian, then its own.
+
     Parameters
     ----------
     vehicle, reference
         The model and the desired trajectory.
     horizon : int
         N (the paper's 5).
+    law : LyapunovDesign, optional
+        Auxiliary law for the safe command when a solve fails.
     backend : str or QPBackend
         QP backend of the SQP engine.
     settings : SQPSettings
         SQP loop settings.
-    safe_law : LyapunovDesign, optional
-        Auxiliary law for the safe command when a solve fails.
     formulation : str
         QP of each SQP iteration: ``condensed``, ``sparse`` (states kept, banded) or
         ``auto`` (sparse from :data:`sqpmpc.iteration_qp.SPARSE_FROM_HORIZON` on native OSQP).
@@ -88,9 +91,9 @@ class NMPC:
 
     name = "nmpc"
 
-    def __init__(self, vehicle: Vehicle, reference: Reference, horizon: int = 5,
-                 backend: str | QPBackend = "osqp", settings: SQPSettings | None = None,
-                 safe_law: LyapunovDesign | None = None, formulation: str = "auto",
+    def __init__(self, vehicle: Vehicle, reference: Reference, *, horizon: int = 5,
+                 law: LyapunovDesign | None = None, backend: str | QPBackend = "osqp",
+                 settings: SQPSettings | None = None, formulation: str = "auto",
                  hessian: str = "gauss-newton", rti: bool = False,
                  compiled: bool | str = "auto") -> None:
         self.horizon = positive_int(horizon, "horizon N")
@@ -103,7 +106,7 @@ class NMPC:
             raise InvalidParameterError("the real-time iteration uses the Gauss-Newton Hessian;"
                                         f" got hessian={hessian!r}: drop one of the two")
         self.rti = bool(rti)
-        self.safe = SafeCommand(vehicle, safe_law)
+        self.safe = SafeCommand(vehicle, law)
         self._steps = np.arange(self.horizon + 1) * vehicle.dt
         self._U: np.ndarray | None = None
         self._prepared_for: float | None = None  #: time of the RTI preparation in hand
