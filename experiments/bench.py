@@ -63,7 +63,10 @@ def _stats(ms) -> dict:
 
 
 def _closed_loop(make_step, trajectory: str, steps: int, horizon: int) -> dict:
-    """A closed loop on the nominal Euler plant around one solver.
+    """A closed loop on the nominal Euler plant around one solver, the engine's or a peer's.
+
+    The peers (IPOPT, acados, ...) are solvers, not sqpmpc controllers, so this one loop
+    runs them all alike rather than :func:`sqpmpc.simulation.simulate`.
 
     ``make_step(reference)`` builds the solver (outside the timing) and returns
     ``solve_step(t, x, U_warm) -> (U, ok, qp_iterations)``. A failed or out-of-bounds
@@ -620,19 +623,6 @@ def _phases(acc: dict, step_total: float, steps: int) -> dict:
     return {"mean_step_ms": step_total / steps * 1e3, "phases_ms_per_step": phases}
 
 
-def _timed(solver, acc: dict):
-    """Wrap ``solver.solve`` so that every result's timings add into ``acc``."""
-    solve = solver.solve
-
-    def timed(*args, **kwargs):
-        result = solve(*args, **kwargs)
-        for key in acc:
-            acc[key] += result.timings.get(key, 0.0)
-        return result
-
-    solver.solve = timed
-
-
 def profile(steps: int) -> dict:
     """Item 5: where the time of one NMPC and one mDMPC step goes (N = 5, Case I)."""
     reference = FalconReference(trajectory_by_name("sine"), FALCON, steps * 0.1 + 2)
@@ -647,17 +637,19 @@ def profile(steps: int) -> dict:
             ctrl = MDMPC(FalconVehicle(), reference, law=law, horizon=5)
             solvers = [p.solver for p in ctrl.problems(5)]
         ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
-        keys = ("linearize", "condense", "qp", "qp_update", "qp_solve", "line_search",
-                "compiled", "total")
-        acc = dict.fromkeys(keys, 0.0)
-        for solver in solvers:
-            _timed(solver, acc)
-        x, step_total = step(X0, ctrl.command(0.0, X0).tau), 0.0
+        x = step(X0, ctrl.command(0.0, X0).tau)
+        before = [dict(solver.phase_totals) for solver in solvers]
+        step_total = 0.0  # not simulate(): it would reset the warm controller
         for k in range(1, steps + 1):
             start = time.perf_counter()
             cmd = ctrl.command(k * 0.1, x)
             step_total += time.perf_counter() - start
             x = step(x, cmd.tau)
+        keys = ("linearize", "condense", "qp", "qp_update", "qp_solve", "line_search",
+                "compiled", "total")
+        acc = {key: sum(solver.phase_totals.get(key, 0.0) - start_totals.get(key, 0.0)
+                        for solver, start_totals in zip(solvers, before, strict=True))
+               for key in keys}
         out[name] = _phases(acc, step_total, steps)
     return out
 

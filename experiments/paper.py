@@ -416,235 +416,212 @@ def _claim(claim_id, statement, confirmed, numbers, note=""):
 def check_claims(study: Study, plan: Plan, budgets: dict) -> list[dict]:
     """Every listed claim, with its verdict computed from the runs."""
     R = study.runs
-    claims = []
-    errs = {
-        f"{c} {CASES[case]}": final_error(R[("fig01-02_tracking", case, c)])
-        for case in CASES
-        for c in ALL
-    }
-    claims.append(
-        _claim(
-            "converge_N5",
-            "All five controllers drive the AUV to the reference with N = 5 (Figs 1-2).",
-            all(e < CONVERGED_TOL for e in errs.values()),
-            {"mean position error over the last 10 s (m)": errs, "threshold (m)": CONVERGED_TOL},
-        )
-    )
+    tracking = {(c, case): R[("fig01-02_tracking", case, c)] for case in CASES for c in ALL}
+    lost = {(c, case, N): final_error(R[("fig03-04_lost_stability", f"{case}_N{N}", c)])
+            for case, N in plan.lost for c in MPC}
+    budget_rows = {(case, budget): _budget_row(r, budget)
+                   for case in CASES for _, budget, r in _budget_runs(R, case, budgets)}
+    excess = {key: float(np.max(r.preclip_excess, initial=0.0)) for key, r in R.items()}
+    robustness = {(c, case): final_error(R[("fig09-10_robustness", case, c)])
+                  for case in CASES for c in ALL}
+    mismatched = {case: final_error(R[("fig11-12_mismatched", case, "dmpc")]) for case in CASES}
+    return [
+        converge_claim({key: final_error(r) for key, r in tracking.items()}),
+        faster_claim({key: settling_time(r) for key, r in tracking.items()}),
+        *lost_stability_claims(lost),
+        *fig5_claims(fig5_table(R, plan), plan.horizons),
+        budget_claim(budget_rows),
+        thrust_claim(excess),
+        robustness_claim(robustness),
+        mismatched_claim(mismatched),
+    ]
 
-    settle = {
-        f"{c} {CASES[case]}": settling_time(R[("fig01-02_tracking", case, c)])
-        for case in CASES
-        for c in ALL
-    }
-    faster = all(
-        settle[f"{c} {CASES[case]}"] < settle[f"bsc {CASES[case]}"] for case in CASES for c in MPC
-    )
-    claims.append(
-        _claim(
-            "mpc_faster",
-            "With the MPC controllers the AUV converges faster than with BSC.",
-            faster,
-            {f"settling time to {SETTLE_TOL} m (s)": settle},
-        )
-    )
 
-    lost = {}
-    for case, N in plan.lost:
-        for c in MPC:
-            lost[f"{c} {CASES[case]} N={N}"] = final_error(
-                R[("fig03-04_lost_stability", f"{case}_N{N}", c)]
-            )
-    expected_divergent = [("nmpc", "eight", 1), ("dmpc", "eight", 1), ("dmpc", "sine", 2)]
-    if ("sine", 1) in plan.lost:
-        expected_divergent += [("dmpc", "sine", 1)]
-    div = {
-        f"{c} {CASES[case]} N={N}": lost[f"{c} {CASES[case]} N={N}"]
-        for c, case, N in expected_divergent
-        if f"{c} {CASES[case]} N={N}" in lost
-    }
-    stable = {k: v for k, v in lost.items() if k.split()[0] in ("mdmpc", "rdmpc")}
-    claims.append(
+def _label(key: tuple) -> str:
+    """``(controller, case)`` or ``(controller, case, N)`` as the report writes it."""
+    text = f"{key[0]} {CASES[key[1]]}"
+    return text if len(key) == 2 else f"{text} N={key[2]}"
+
+
+def converge_claim(errors: dict[tuple[str, str], float]) -> dict:
+    """Figs 1-2 from the final error of each (controller, case)."""
+    return _claim(
+        "converge_N5",
+        "All five controllers drive the AUV to the reference with N = 5 (Figs 1-2).",
+        all(e < CONVERGED_TOL for e in errors.values()),
+        {"mean position error over the last 10 s (m)": {_label(k): v for k, v in errors.items()},
+         "threshold (m)": CONVERGED_TOL})
+
+
+def faster_claim(settle: dict[tuple[str, str], float]) -> dict:
+    """Every MPC settles before BSC on each case."""
+    faster = all(settle[(c, case)] < settle[("bsc", case)] for case in CASES for c in MPC)
+    return _claim(
+        "mpc_faster",
+        "With the MPC controllers the AUV converges faster than with BSC.",
+        faster,
+        {f"settling time to {SETTLE_TOL} m (s)": {_label(k): v for k, v in settle.items()}})
+
+
+#: The runs of Figs 3-4 that the paper shows diverging: (controller, case, N).
+EXPECTED_DIVERGENT = (("nmpc", "eight", 1), ("dmpc", "eight", 1), ("dmpc", "sine", 2),
+                      ("dmpc", "sine", 1))
+
+
+def lost_stability_claims(lost: dict[tuple[str, str, int], float]) -> list[dict]:
+    """Figs 3-4 from the final error of each (controller, case, N) run."""
+    diverging = {_label(k): lost[k] for k in EXPECTED_DIVERGENT if k in lost}
+    stable = {_label(k): v for k, v in lost.items() if k[0] in ("mdmpc", "rdmpc")}
+    return [
         _claim(
             "lost_stability_diverge",
             "NMPC with N = 1 and DMPC with N = 1 and N = 2 diverge (Figs 3-4).",
-            all(v > DIVERGED_TOL for v in div.values()),
-            {
-                "mean position error over the last 10 s (m)": div,
-                "divergence threshold (m)": DIVERGED_TOL,
-            },
-        )
-    )
-    claims.append(
+            all(v > DIVERGED_TOL for v in diverging.values()),
+            {"mean position error over the last 10 s (m)": diverging,
+             "divergence threshold (m)": DIVERGED_TOL}),
         _claim(
             "lost_stability_modified_converge",
             "mDMPC and rDMPC converge with the same bad horizons (Figs 3-4).",
             all(v < CONVERGED_TOL for v in stable.values()),
             {"mean position error over the last 10 s (m)": stable, "threshold (m)": CONVERGED_TOL},
             "Theorem 2 guarantees asymptotic convergence when h stays within tau_max; "
-            "steps where it does not are relaxed.",
-        )
-    )
+            "steps where it does not are relaxed."),
+    ]
 
-    fig5 = fig5_table(R, plan)
 
-    def holds(form: str, controllers) -> dict[str, list[int]]:
-        """The horizons, per case, at which every one of ``controllers`` is below NMPC.
+def _holds(fig5: dict, horizons, form: str, controllers) -> dict[str, list[int]]:
+    """The horizons, per case, at which every one of ``controllers`` is below NMPC.
 
-        Wall-clock forms compare with NMPC's time per update, flops with its flops.
-        """
-        ref = "flops" if form == "flops" else "time"
-        return {
-            CASES[case]: [N for N in plan.horizons
+    Wall-clock forms compare with NMPC's time per update, flops with its flops.
+    """
+    ref = "flops" if form == "flops" else "time"
+    return {CASES[case]: [N for N in horizons
                           if all(fig5[case][N][c][form] < fig5[case][N]["nmpc"][ref]
                                  for c in controllers)]
-            for case in CASES
-        }
+            for case in CASES}
 
-    def everywhere(per_case: dict[str, list[int]]) -> bool:
-        return all(len(v) == len(plan.horizons) for v in per_case.values())
 
-    why = "; ".join(
+def _why_fig5(fig5: dict) -> str:
+    """Per case and N: SQP iterations per update and the cost of each, and the hand-off."""
+    def each(row, c):
+        return row[c]["time"] / max(row[c]["sqp_iter"], 1e-9) * 1e3
+    return "; ".join(
         f"{CASES[case]} N={N}: NMPC {row['nmpc']['sqp_iter']:.1f} SQP iterations per update "
-        f"({row['nmpc']['time'] / max(row['nmpc']['sqp_iter'], 1e-9) * 1e3:.0f} us each), "
-        f"DMPC {row['dmpc']['sqp_iter']:.1f} over its 3 subproblems "
-        f"({row['dmpc']['time'] / max(row['dmpc']['sqp_iter'], 1e-9) * 1e3:.0f} us each), "
-        f"mDMPC {row['mdmpc']['sqp_iter']:.1f}; concurrent hand-off "
-        f"{row[CONCURRENT]['handoff'] * 1e3:.0f} us"
+        f"({each(row, 'nmpc'):.0f} us each), DMPC {row['dmpc']['sqp_iter']:.1f} over its 3 "
+        f"subproblems ({each(row, 'dmpc'):.0f} us each), mDMPC {row['mdmpc']['sqp_iter']:.1f}; "
+        f"concurrent hand-off {row[CONCURRENT]['handoff'] * 1e3:.0f} us"
         for case in CASES for N, row in fig5[case].items())
-    sequential = holds("time", DISTRIBUTED)
-    claims.append(
-        _claim(
-            "distributed_faster_wallclock",
-            "Each distributed implementation takes less time per update than NMPC (Fig. 5, "
-            "wall clock, subproblems in sequence).",
-            everywhere(sequential),
-            {"horizons where it holds": sequential, "per update (ms, flops)": _fig5_numbers(fig5)},
-            f"Why: {why}.",
-        )
-    )
-    concurrent = holds("time", (CONCURRENT,))
-    claims.append(
-        _claim(
-            "dmpc_concurrent_faster_wallclock",
-            "Form of the Fig. 5 claim: DMPC with its subproblems solved at the same time "
-            "takes less time per update than NMPC.",
-            everywhere(concurrent),
-            {"horizons where it holds": concurrent},
-            "Two cores for three subproblems; the GIL-free compiled solves overlap, the Python "
-            "around each does not.",
-        )
-    )
-    ideal = holds("parallel", ("dmpc",))
-    claims.append(
-        _claim(
-            "dmpc_ideal_parallel_faster",
-            "Form of the Fig. 5 claim: DMPC's slowest subproblem, its time on one core per "
-            "subsystem with a free hand-off, is below NMPC's update.",
-            everywhere(ideal),
-            {"horizons where it holds": ideal},
-        )
-    )
-    claims.append(
-        _claim(
-            "distributed_faster_flops",
-            "Each distributed implementation needs fewer flops per update than NMPC (Fig. 5, "
-            "flops model (10)).",
-            everywhere(holds("flops", DISTRIBUTED)),
-            {"horizons where it holds": holds("flops", DISTRIBUTED),
-             "mean flops per update, (10) with i_IP = sqrt(Nm) log(1/eps) (the a-priori "
-             "iteration count, not OSQP's ADMM count) and measured i_SQP":
-                 {f"{c} {CASES[case]} N={N}": row[c]["flops"]
-                  for case in CASES for N, row in fig5[case].items() for c in MPC}},
-        )
-    )
 
-    budget_rows = {}
-    for case in CASES:
-        for _, budget, r in _budget_runs(R, case, budgets):
-            t_proc = np.array([s.extra["t_proc_ms"] for s in r.stats]) / 1e3
-            caps = np.array([s.extra["i_sqp_max"] for s in r.stats])
-            budget_rows[f"{CASES[case]} t_max={budget * 1e3:.3g} ms"] = {
-                "fraction of steps within t_max": float(np.mean(t_proc <= budget)),
-                "max t_proc (ms)": float(t_proc.max() * 1e3),
-                "i_SQP,max range": [float(caps.min()), float(caps.max())],
-                "mean position error over the last 10 s (m)": final_error(r),
-            }
-    paper_budget = all(
-        v["fraction of steps within t_max"] == 1.0
-        for k, v in budget_rows.items()
-        if "t_max=100 ms" in k
-    )
-    claims.append(
-        _claim(
-            "rdmpc_budget",
-            "rDMPC respects its time budget t_max = 0.1 s (Fig. 6).",
-            paper_budget,
-            budget_rows,
-            "With a budget that binds here (the median mDMPC step time) Algorithm 3 lowers "
-            "i_SQP,max by 10 a step from 500; the steps before it reaches the iteration counts "
-            "actually used exceed the budget, see the binding rows.",
-        )
-    )
 
-    # Judged before SafeCommand's clip: a solver that returned 900 N would show here.
-    excess = {
-        f"{fig} {case} {label}": float(np.max(r.preclip_excess, initial=0.0))
-        for (fig, case, label), r in R.items() if label != "bsc"
-    }
-    bsc_excess = max(float(np.max(r.preclip_excess, initial=0.0))
-                     for (_, _, label), r in R.items() if label == "bsc")
-    claims.append(
-        _claim(
-            "thrust_limits",
-            "Every thruster command stays within +-500 N (Figs 7-8).",
-            max(excess.values()) <= PRECLIP_TOL,
-            {
-                "largest excess of a computed MPC command over its limit, before clipping (N)":
-                    max(excess.values()),
-                "MPC runs checked": len(excess),
-                "BSC's largest excess before its own saturation (N)": bsc_excess,
-            },
-            "The MPC controllers' commands are checked as computed, before the safe "
-            "command's clip; BSC is u = clip(B+ h(x)) by definition, so its excess is shown "
-            "but not judged.",
-        )
-    )
+def fig5_claims(fig5: dict, horizons) -> list[dict]:
+    """Fig. 5's claim in four forms: sequential, concurrent, ideal parallel, flops."""
+    def everywhere(per_case: dict[str, list[int]]) -> bool:
+        return all(len(v) == len(horizons) for v in per_case.values())
 
-    rob = {
-        f"{c} {CASES[case]}": final_error(R[("fig09-10_robustness", case, c)])
-        for case in CASES
-        for c in ALL
-    }
-    mpc_ok = all(rob[f"{c} {CASES[case]}"] < CONVERGED_TOL for case in CASES for c in MPC)
+    sequential = _holds(fig5, horizons, "time", DISTRIBUTED)
+    concurrent = _holds(fig5, horizons, "time", (CONCURRENT,))
+    ideal = _holds(fig5, horizons, "parallel", ("dmpc",))
+    flops = _holds(fig5, horizons, "flops", DISTRIBUTED)
+    return [
+        _claim("distributed_faster_wallclock",
+               "Each distributed implementation takes less time per update than NMPC (Fig. 5, "
+               "wall clock, subproblems in sequence).",
+               everywhere(sequential),
+               {"horizons where it holds": sequential,
+                "per update (ms, flops)": _fig5_numbers(fig5)},
+               f"Why: {_why_fig5(fig5)}."),
+        _claim("dmpc_concurrent_faster_wallclock",
+               "Form of the Fig. 5 claim: DMPC with its subproblems solved at the same time "
+               "takes less time per update than NMPC.",
+               everywhere(concurrent), {"horizons where it holds": concurrent},
+               "Two cores for three subproblems; the GIL-free compiled solves overlap, the "
+               "Python around each does not."),
+        _claim("dmpc_ideal_parallel_faster",
+               "Form of the Fig. 5 claim: DMPC's slowest subproblem, its time on one core per "
+               "subsystem with a free hand-off, is below NMPC's update.",
+               everywhere(ideal), {"horizons where it holds": ideal}),
+        _claim("distributed_faster_flops",
+               "Each distributed implementation needs fewer flops per update than NMPC (Fig. 5, "
+               "flops model (10)).",
+               everywhere(flops),
+               {"horizons where it holds": flops,
+                "mean flops per update, (10) with i_IP = sqrt(Nm) log(1/eps) (the a-priori "
+                "iteration count, not OSQP's ADMM count) and measured i_SQP":
+                    {f"{c} {CASES[case]} N={N}": row[c]["flops"]
+                     for case in CASES for N, row in fig5[case].items() for c in MPC}}),
+    ]
+
+
+#: The paper's rDMPC budget t_max (s).
+PAPER_BUDGET = 0.1
+
+
+def _budget_row(r: SimulationResult, budget: float) -> dict:
+    """How one rDMPC run kept its budget ``budget`` (s)."""
+    t_proc = np.array([s.extra["t_proc_ms"] for s in r.stats]) / 1e3
+    caps = np.array([s.extra["i_sqp_max"] for s in r.stats])
+    return {"fraction of steps within t_max": float(np.mean(t_proc <= budget)),
+            "max t_proc (ms)": float(t_proc.max() * 1e3),
+            "i_SQP,max range": [float(caps.min()), float(caps.max())],
+            "mean position error over the last 10 s (m)": final_error(r)}
+
+
+def budget_claim(rows: dict[tuple[str, float], dict]) -> dict:
+    """Fig. 6 from the rows of each (case, budget): judged at the paper's t_max."""
+    return _claim(
+        "rdmpc_budget",
+        "rDMPC respects its time budget t_max = 0.1 s (Fig. 6).",
+        all(row["fraction of steps within t_max"] == 1.0
+            for (_, budget), row in rows.items() if budget == PAPER_BUDGET),
+        {f"{CASES[case]} t_max={budget * 1e3:.3g} ms": row for (case, budget), row in rows.items()},
+        "With a budget that binds here (the median mDMPC step time) Algorithm 3 lowers "
+        "i_SQP,max by 10 a step from 500; the steps before it reaches the iteration counts "
+        "actually used exceed the budget, see the binding rows.")
+
+
+def thrust_claim(excess: dict[tuple[str, str, str], float]) -> dict:
+    """Figs 7-8 from each run's largest excess before SafeCommand's clip, (figure, case, label).
+
+    Judged before the clip: a solver that returned 900 N would show here.
+    """
+    mpc = [v for (_, _, label), v in excess.items() if label != "bsc"]
+    bsc = [v for (_, _, label), v in excess.items() if label == "bsc"]
+    return _claim(
+        "thrust_limits",
+        "Every thruster command stays within +-500 N (Figs 7-8).",
+        max(mpc) <= PRECLIP_TOL,
+        {"largest excess of a computed MPC command over its limit, before clipping (N)": max(mpc),
+         "MPC runs checked": len(mpc),
+         "BSC's largest excess before its own saturation (N)": max(bsc, default=0.0)},
+        "The MPC controllers' commands are checked as computed, before the safe "
+        "command's clip; BSC is u = clip(B+ h(x)) by definition, so its excess is shown "
+        "but not judged.")
+
+
+def robustness_claim(errors: dict[tuple[str, str], float]) -> dict:
+    """Figs 9-10: every MPC converges, BSC above the threshold and twice the worst MPC."""
+    mpc_ok = all(errors[(c, case)] < CONVERGED_TOL for case in CASES for c in MPC)
     bsc_visible = all(
-        rob[f"bsc {CASES[case]}"]
-        > max(CONVERGED_TOL, 2 * max(rob[f"{c} {CASES[case]}"] for c in MPC))
-        for case in CASES
-    )
-    claims.append(
-        _claim(
-            "robustness",
-            "Under 20% model error and the cyclic disturbance all MPC controllers "
-            "converge while BSC keeps a visible error (Figs 9-10).",
-            mpc_ok and bsc_visible,
-            {
-                "mean position error over the last 10 s (m)": rob,
-                "MPC threshold (m)": CONVERGED_TOL,
-                "BSC visible: above the threshold and twice the worst MPC": bsc_visible,
-            },
-        )
-    )
+        errors[("bsc", case)] > max(CONVERGED_TOL, 2 * max(errors[(c, case)] for c in MPC))
+        for case in CASES)
+    return _claim(
+        "robustness",
+        "Under 20% model error and the cyclic disturbance all MPC controllers "
+        "converge while BSC keeps a visible error (Figs 9-10).",
+        mpc_ok and bsc_visible,
+        {"mean position error over the last 10 s (m)": {_label(k): v for k, v in errors.items()},
+         "MPC threshold (m)": CONVERGED_TOL,
+         "BSC visible: above the threshold and twice the worst MPC": bsc_visible})
 
-    mism = {CASES[case]: final_error(R[("fig11-12_mismatched", case, "dmpc")]) for case in CASES}
-    claims.append(
-        _claim(
-            "mismatched",
-            "DMPC with mismatched (previous-step) assumed trajectories still tracks (Figs 11-12).",
-            all(v < CONVERGED_TOL for v in mism.values()),
-            {"mean position error over the last 10 s (m)": mism, "threshold (m)": CONVERGED_TOL},
-        )
-    )
-    return claims
+
+def mismatched_claim(errors: dict[str, float]) -> dict:
+    """Figs 11-12 from DMPC's final error on each case under delayed neighbours."""
+    return _claim(
+        "mismatched",
+        "DMPC with mismatched (previous-step) assumed trajectories still tracks (Figs 11-12).",
+        all(v < CONVERGED_TOL for v in errors.values()),
+        {"mean position error over the last 10 s (m)": {CASES[c]: v for c, v in errors.items()},
+         "threshold (m)": CONVERGED_TOL})
 
 
 def chatter_section(R, contraction: str) -> list[str]:

@@ -317,6 +317,8 @@ class SQPSolver:
                 W=self._W, R=self._R, scale=self.scale, hessian=_HESSIAN_CODES[hessian],
                 eigen_floor=self._loop_settings[kernel.EIGEN_FLOOR], kernels=self._kernels))
         self._rti: dict | None = None
+        #: seconds by phase summed over every solve (SQPResult.timings' keys), for profiles
+        self.phase_totals: dict[str, float] = {}
         N, nu = ocp.horizon, ocp.nu
         #: read-only defaults of a solve: u_ref, params, G and g without rows
         self._zeros = (np.zeros((N, nu)), np.zeros((N, ocp.dynamics.n_params)),
@@ -686,6 +688,8 @@ class SQPSolver:
             warnings.warn(f"SQP did not converge: {status.value}: {message}",
                           SQPConvergenceWarning, stacklevel=4)
         timings = {**phases, "total": time.perf_counter() - t_start}
+        for key, seconds in timings.items():
+            self.phase_totals[key] = self.phase_totals.get(key, 0.0) + seconds
         return SQPResult(status=status, message=message, U=U, X=X, cost=float(J),
                          sqp_iterations=len(qp_iters), qp_iterations=qp_iters, kkt=kkt,
                          timings=timings,

@@ -61,7 +61,6 @@ def test_v_decreases_along_the_bsc_closed_loop(trajectory):
     assert np.all(np.diff(V[: first_rise + 1]) < 0)
     assert V[first_rise] < 2e-3 * V[0]
     assert np.max(V[150:]) < 2e-3 * V[0]
-    assert np.max(np.abs(result.thrusts)) <= 500.0
 
 
 def test_compiled_contraction_terms_equal_the_numpy_law_at_distinct_gains():

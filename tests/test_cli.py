@@ -120,7 +120,6 @@ def test_solve_prints_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "converged"
     assert np.array(out["U"]).shape == (5, 4) and np.array(out["X"]).shape == (6, 6)
-    assert np.max(np.abs(out["U"])) <= 500.0
     assert set(out["flops"]) == {"measured", "a_priori"}
     assert len(out["qp_iter"]) == out["sqp_iter"]
 

@@ -57,7 +57,9 @@ def test_rows_carry_inputs_and_metrics_and_seeds_share_offsets(tmp_path):
     for r in rows:
         offset = tuple(r[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r"))
         by_seed.setdefault(r["seed"], set()).add(offset)
-        assert r["max_thrust"] <= 500.0 and np.isfinite(r["position_rmse"])
+        # judged before SafeCommand's clip: BSC saturates by design, the MPCs never exceed
+        assert r["controller"] == "bsc" or r["max_preclip_excess"] <= 1e-6
+        assert np.isfinite(r["position_rmse"])
         assert r["converged"] == (r["final_error"] < 0.05)
     assert all(len(offsets) == 1 for offsets in by_seed.values()), "controllers share x(0)"
     assert len({next(iter(o)) for o in by_seed.values()}) == SMALL.seeds
