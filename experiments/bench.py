@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from models.falcon import B_PINV, FALCON, B, Backstepping, FalconReference, FalconVehicle, step
+from models.falcon.dynamics import N_STAGE_PARAMS
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import MDMPC, NMPC
 from sqpmpc.controllers.base import shift
@@ -393,7 +394,7 @@ def acados_step(horizon: int, rti: bool, iterations: list, internal_ms: list):
     def make_step(reference):
         solver = acados_peer.build(horizon, rti)  # untimed: code generation and compilation
         steps = np.arange(horizon + 1) * 0.1
-        tau_zero = np.zeros((horizon, 9))
+        tau_zero = np.zeros((horizon, N_STAGE_PARAMS))
 
         def solve_step(t, x, U_warm):
             X_warm = vehicle.thrust_dynamics().rollout(x, U_warm, tau_zero)

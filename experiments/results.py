@@ -34,6 +34,15 @@ CHATTER_FROM = 5.0
 STEP_COLUMNS = ("solve_ms", "sqp_iter", "qp_iter", "status", "preclip_excess")
 
 
+def converged(result: SimulationResult, window: float = FINAL_WINDOW) -> bool:
+    """Whether the run converged: whole, finite, and below CONVERGED_TOL at the end.
+
+    The error is the mean position error over the last ``window`` seconds.
+    """
+    final = result.final_error(window)
+    return bool(math.isfinite(final) and final < CONVERGED_TOL and not result.interrupted)
+
+
 def trajectory_columns(channels: Channels) -> list[str]:
     """The header of trajectory.csv: time, states, pose references, forces, thrusts, step."""
     return ["t", *channels.states, *(f"{channels.states[i]}_d" for i in channels.pose),
@@ -177,7 +186,7 @@ def summarize(result: SimulationResult) -> dict:
         "qp_iter_total": int(np.sum(result.qp_iter)),
         "flops_measured_mean": float(np.mean([s.flops_measured for s in result.stats] or [0.0])),
         "flops_a_priori_mean": float(np.mean([s.flops_a_priori for s in result.stats] or [0.0])),
-        "converged": bool(finite and last < CONVERGED_TOL),
+        "converged": converged(result),
         "diverged": bool((not finite) or last > DIVERGED_TOL),
         "status_counts": dict(counts),
         "fallbacks": fallbacks,

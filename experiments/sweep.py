@@ -15,7 +15,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 import os
 import time
 import traceback
@@ -32,7 +31,7 @@ from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import BackendError, InvalidParameterError, unknown_name
 from sqpmpc.validation import positive_float, positive_int
 
-from .results import CONVERGED_TOL, FINAL_WINDOW, atomic_write, summarize
+from .results import FINAL_WINDOW, atomic_write, converged, summarize
 from .runs import RunConfig, run
 
 #: Columns that measure the machine, not the closed loop: they differ between reruns.
@@ -251,9 +250,7 @@ def _metrics(result) -> dict:
     window = min(FINAL_WINDOW, duration / 3.0)
     final = result.final_error(window)
     return {
-        "converged": bool(
-            math.isfinite(final) and final < CONVERGED_TOL and not result.interrupted
-        ),
+        "converged": converged(result, window),
         "position_rmse": summary["position_rmse"],
         "final_error": final,
         "final_window_s": window,

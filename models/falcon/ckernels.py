@@ -11,6 +11,7 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 
 from . import kernels
+from .kernels import N_STAGE_PARAMS
 
 _D = types.CPointer(types.float64)
 _N_HEAD = 13  # theta, dt, method, nz, nu
@@ -37,8 +38,9 @@ def _unpack(data_ptr):
 def linearize(N, data_ptr, x0, U, params, X, A, B):
     """X (N+1, nz), A (N, nz, nz), B (N, nz, nu) at the inputs U (N, nu)."""
     theta, dt, method, states, input_map, nz, nu = _unpack(data_ptr)
-    Xk, Ak, Bk = kernels.linearize(carray(x0, (nz,)), carray(U, (N, nu)), carray(params, (N, 9)),
-                                   theta, dt, method, states, input_map)
+    Xk, Ak, Bk = kernels.linearize(carray(x0, (nz,)), carray(U, (N, nu)),
+                                   carray(params, (N, N_STAGE_PARAMS)), theta, dt, method,
+                                   states, input_map)
     carray(X, (N + 1, nz))[:] = Xk
     carray(A, (N, nz, nz))[:] = Ak
     carray(B, (N, nz, nu))[:] = Bk
@@ -49,7 +51,8 @@ def rollout(N, data_ptr, x0, U, params, X):
     """X (N+1, nz) under the inputs U (N, nu)."""
     theta, dt, method, states, input_map, nz, nu = _unpack(data_ptr)
     carray(X, (N + 1, nz))[:] = kernels.rollout(carray(x0, (nz,)), carray(U, (N, nu)),
-                                                carray(params, (N, 9)), theta, dt, method,
+                                                carray(params, (N, N_STAGE_PARAMS)), theta, dt,
+                                                method,
                                                 states, input_map)
 
 
@@ -58,5 +61,5 @@ def stage_hessian(N, data_ptr, X, U, params, lam, L):
     """L (N, nz+nu, nz+nu): Hessians of lam_k^T F(z_k, u_k), explicit Euler only."""
     theta, dt, method, states, input_map, nz, nu = _unpack(data_ptr)
     carray(L, (N, nz + nu, nz + nu))[:] = kernels.stage_hessians(
-        carray(X, (N + 1, nz)), carray(U, (N, nu)), carray(params, (N, 9)),
+        carray(X, (N + 1, nz)), carray(U, (N, nu)), carray(params, (N, N_STAGE_PARAMS)),
         carray(lam, (N, nz)), theta, dt, states)

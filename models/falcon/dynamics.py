@@ -12,8 +12,7 @@ from .parameters import FALCON, FalconParameters
 
 STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
 FORCE_NAMES = ("F_u", "F_v", "F_r")
-#: Per-stage parameter layout of every Falcon dynamics: full state (6) then thrust offset (3).
-N_STAGE_PARAMS = 9
+N_STAGE_PARAMS = kernels.N_STAGE_PARAMS
 METHODS = {"euler": kernels.EULER, "rk4": kernels.RK4}
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: Per-stage parameter layout of every Falcon dynamics: full state (6) then thrust offset (3).
+N_STAGE_PARAMS = 9
 EULER = 0
 RK4 = 1
 

@@ -9,7 +9,7 @@ from sqpmpc.validation import positive_float, weight_matrix
 from sqpmpc.vehicle import Channels, Subsystem
 
 from . import allocation, kernels
-from .dynamics import METHODS, FalconDynamics
+from .dynamics import METHODS, N_STAGE_PARAMS, FalconDynamics
 from .parameters import FALCON, FalconParameters
 
 #: Weights of Section 5 (docs/model.md): Q has six entries (the paper prints five by mistake).
@@ -113,7 +113,7 @@ class FalconVehicle:
         """States under generalized thrusts ``tau (N, 3)``."""
         tau = np.ascontiguousarray(tau, dtype=np.float64)
         return self._full.rollout(np.ascontiguousarray(x0, dtype=np.float64), tau,
-                                  np.zeros((tau.shape[0], 9)))
+                                  np.zeros((tau.shape[0], N_STAGE_PARAMS)))
 
     def step(self, x, tau):
         """One step of the prediction model."""
