@@ -5,8 +5,8 @@ reproducible; ``explore`` draws new ones on each run:
 
     python -m pytest --hypothesis-profile=explore tests/test_reliability.py
 
-Tests marked ``slow`` (the 10 000-step fuzz, for one) run with ``--slow``; without it each
-has a seeded quick version in the default suite.
+Tests marked ``slow`` (the 10 000-step fuzz, the full paper and bench) run with
+``--slow``; without it each has a quick version in the default suite.
 """
 
 import pytest

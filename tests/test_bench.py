@@ -85,3 +85,11 @@ def test_no_backend_is_shown_with_zero_iterations(report):
         assert row["qp_iter_per_step"] is None or row["qp_iter_per_step"] > 0, name
     unreported = [n for n, row in r["backends"].items() if row["qp_iter_per_step"] is None]
     assert ("not reported" in (out / "bench.md").read_text()) == bool(unreported)
+
+
+@pytest.mark.slow
+def test_the_full_benchmark_writes_every_item(tmp_path):
+    """`sqpmpc bench` at full length (the quick version above runs by default)."""
+    report = run_benchmarks(tmp_path)
+    assert {"peers", "horizon_scaling", "distributed", "backends", "profile"} <= set(report)
+    assert (tmp_path / "bench.md").exists()

@@ -76,3 +76,12 @@ def test_fig5_claims_name_the_horizons_where_each_form_holds(quick):
         assert set(where) == {"Case I", "Case II"}
         everywhere = all(len(v) == 2 for v in where.values())  # the quick plan's N = 3, 5
         assert (claims[claim_id]["verdict"] == "CONFIRMED") == everywhere
+
+
+@pytest.mark.slow
+def test_the_full_reproduction_reports_every_claim_from_its_runs(tmp_path):
+    """`sqpmpc paper` at the paper's lengths (the quick version above runs by default)."""
+    assert main(["paper", "--out", str(tmp_path), "--quiet"]) == 0
+    claims = json.loads((tmp_path / "claims.json").read_text())
+    assert {c["id"] for c in claims} == CLAIMS
+    assert all(c["numbers"] for c in claims)
