@@ -639,7 +639,7 @@ def profile(steps: int) -> dict:
             solvers = [p.solver for p in ctrl.problems(5)]
         ctrl.command(0.0, X0)  # untimed: the first update (and mDMPC's initialization)
         x = step(X0, ctrl.command(0.0, X0).tau)
-        before = [dict(solver.phase_totals) for solver in solvers]
+        totals = [solver.track_phases() for solver in solvers]
         step_total = 0.0  # not simulate(): it would reset the warm controller
         for k in range(1, steps + 1):
             start = time.perf_counter()
@@ -648,9 +648,7 @@ def profile(steps: int) -> dict:
             x = step(x, cmd.tau)
         keys = ("linearize", "condense", "qp", "qp_update", "qp_solve", "line_search",
                 "compiled", "total")
-        acc = {key: sum(solver.phase_totals.get(key, 0.0) - start_totals.get(key, 0.0)
-                        for solver, start_totals in zip(solvers, before, strict=True))
-               for key in keys}
+        acc = {key: sum(total.get(key, 0.0) for total in totals) for key in keys}
         out[name] = _phases(acc, step_total, steps)
     return out
 

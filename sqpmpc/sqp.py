@@ -317,8 +317,8 @@ class SQPSolver:
                 W=self._W, R=self._R, scale=self.scale, hessian=_HESSIAN_CODES[hessian],
                 eigen_floor=self._loop_settings[kernel.EIGEN_FLOOR], kernels=self._kernels))
         self._rti: dict | None = None
-        #: seconds by phase summed over every solve (SQPResult.timings' keys), for profiles
-        self.phase_totals: dict[str, float] = {}
+        #: seconds by phase summed over the solves since :meth:`track_phases`, else None
+        self.phase_totals: dict[str, float] | None = None
         N, nu = ocp.horizon, ocp.nu
         #: read-only defaults of a solve: u_ref, params, G and g without rows
         self._zeros = (np.zeros((N, nu)), np.zeros((N, ocp.dynamics.n_params)),
@@ -364,6 +364,11 @@ class SQPSolver:
         path.warm_up(ocp.nx, ocp.dynamics.n_params, ocp.horizon, ocp.nu, ocp.n_general,
                      _HESSIAN_CODES[self.hessian])
         return path
+
+    def track_phases(self) -> dict[str, float]:
+        """Start summing every solve's phase timings into :attr:`phase_totals` (from zero)."""
+        self.phase_totals = {}
+        return self.phase_totals
 
     @property
     def compiled(self) -> bool:
@@ -688,8 +693,9 @@ class SQPSolver:
             warnings.warn(f"SQP did not converge: {status.value}: {message}",
                           SQPConvergenceWarning, stacklevel=4)
         timings = {**phases, "total": time.perf_counter() - t_start}
-        for key, seconds in timings.items():
-            self.phase_totals[key] = self.phase_totals.get(key, 0.0) + seconds
+        if self.phase_totals is not None:
+            for key, seconds in timings.items():
+                self.phase_totals[key] = self.phase_totals.get(key, 0.0) + seconds
         return SQPResult(status=status, message=message, U=U, X=X, cost=float(J),
                          sqp_iterations=len(qp_iters), qp_iterations=qp_iters, kkt=kkt,
                          timings=timings,

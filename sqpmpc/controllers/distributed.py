@@ -11,7 +11,7 @@ import itertools
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -95,7 +95,8 @@ class _Solved(NamedTuple):
     failures: list[str]  #: a reason per failed subproblem
     relaxed: bool  #: a contraction row was relaxed
     section_ms: float  #: wall time of the solves
-    record: StepRecord
+    assumed_states: tuple[np.ndarray, ...]  #: for the StepRecord
+    contraction: tuple[tuple[float, float, bool], ...] = ()
 
 
 class _Draft(NamedTuple):
@@ -285,9 +286,9 @@ class DMPC:
             computed, forces = thrusts, None
             thrusts = self._safe_thrusts(t, x)
             status = fallback(failures[0] if failures else "thrust_limit")
-            self.last_step = solved.record
+            self.last_step = StepRecord(solved.assumed_states, solved.contraction)
         else:
-            self.last_step = replace(solved.record, solution=tau_star)
+            self.last_step = StepRecord(solved.assumed_states, solved.contraction, tau_star)
             self.assumed = AssumedThrusts(shift(tau_star), self.assumed.current)  # (16)
         return _Draft(thrusts, forces, computed, status, solved, start)
 
@@ -336,8 +337,8 @@ class DMPC:
                 failures.append(self._reason(result))
                 F = job.tau_hat[:, i]
             tau_star[:, i] = F
-        record = StepRecord(assumed_states=tuple(job.X_hat for job in jobs))
-        return _Solved(tau_star, subs, failures, False, section_ms, record)
+        return _Solved(tau_star, subs, failures, False, section_ms,
+                       tuple(job.X_hat for job in jobs))
 
     def _concurrently(self, jobs: list[_Job]) -> list:
         """Solve ``jobs`` on the calling thread and the workers, each job once, in any order."""
@@ -485,9 +486,8 @@ class MDMPC(DMPC):
                 F = np.clip(U0[:, 0], -limit, limit)
             tau_hat[:, i] = F
             first[i] = F[0]
-        record = StepRecord(assumed_states=tuple(states), contraction=tuple(contraction))
         return _Solved(tau_hat, subs, failures, any_relaxed,
-                       (time.perf_counter() - start) * 1e3, record)
+                       (time.perf_counter() - start) * 1e3, tuple(states), tuple(contraction))
 
     def _out_of_time(self) -> bool:
         """mDMPC has no deadline; rDMPC stops between subproblems at its own."""
