@@ -223,3 +223,23 @@ def test_an_implausible_run_is_a_one_line_error(flag, value, fragment, tmp_path,
     rc = main(["simulate", "--controller", "nmpc", flag, value, "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert rc == 2 and fragment in err and err.count("\n") == 1
+
+
+def test_subproblems_csv_holds_each_steps_recorded_statistics(tmp_path):
+    import csv
+
+    from experiments.results import subproblems_csv
+    from experiments.runs import RunConfig, run
+
+    result = run(RunConfig(controller="mdmpc", trajectory="eight", steps=12,
+                           contraction="paper"))
+    rows = list(csv.DictReader(subproblems_csv(result).splitlines()))
+    assert len(rows) == result.steps
+    for row, stats in zip(rows, result.stats, strict=True):
+        assert float(row["flops_measured"]) == stats.flops_measured
+        assert float(row["flops_a_priori"]) == stats.flops_a_priori
+        for sub in stats.subproblems:
+            assert int(row[f"{sub.name}_relaxed"]) == int(sub.relaxed)
+            assert int(row[f"{sub.name}_sqp_iter"]) == sub.sqp_iter
+            assert float(row[f"{sub.name}_solve_ms"]) == sub.solve_ms
+            assert row[f"{sub.name}_sqp_status"] == sub.sqp_status

@@ -7,7 +7,7 @@ import pytest
 
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
-from sqpmpc import SQPSolver, kernel
+from sqpmpc import OCP, SQPSolver, kernel
 from sqpmpc.condensing import condense
 from sqpmpc.controllers import MDMPC, NMPC, centralized_ocp
 from sqpmpc.errors import InvalidParameterError
@@ -292,3 +292,21 @@ def test_building_a_solver_compiles_its_kernel_so_no_solve_does(formulation):
     solver.solve(x0, x_ref, U0=U)
     solver.solve(x0, x_ref, U0=U, deadline=1e9)
     assert len(kernel.sqp_loop.signatures) == signatures  # the warm-up's types were right
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_rti_with_a_general_row_agrees_on_both_paths_and_meets_the_row(formulation):
+    """A binding row G U <= g in the RTI QP: the scaled rows are the same on both paths."""
+    base, x0, U, x_ref = _ocp_data()
+    ocp = OCP(base.dynamics, base.horizon, base.Q, base.R, base.P, base.lb, base.ub,
+              n_general=1)
+    G = np.zeros((1, 20))
+    G[0, :4] = 1.0  # the four first thrusts' sum
+    g = np.array([float(U[0].sum()) - 50.0])  # binding: the guess violates it by 50 N
+    results = []
+    for compiled in (True, False):
+        solver = SQPSolver(ocp, _tight(), formulation=formulation, compiled=compiled)
+        solver.prepare(x0, x_ref, G=G, g=g, U0=U)
+        results.append(solver.feedback(x0 + 0.01).U)
+    np.testing.assert_allclose(*results, atol=1e-3)
+    assert float(G[0] @ results[1].ravel()) <= g[0] + 1e-3  # one full step meets a linear row

@@ -70,3 +70,24 @@ def test_heading_aligned_to_vehicle_branch():
     x_now = np.array([0, 0, 2.68 - 4 * np.pi, 0, 0, 0])
     psi = ref.states(np.array([0.0, 0.1]), x_now)[:, 2]
     assert abs(psi[0] - x_now[2]) < np.pi
+
+
+def test_a_closed_spline_passes_its_waypoints_at_its_speed_and_closes():
+    waypoints = np.array([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1.0]])
+    speed = 0.4
+    spline = ClosedSpline(waypoints, speed=speed)
+    chords = np.hypot(*np.diff(np.vstack([waypoints, waypoints[:1]]), axis=0).T)
+    knots = np.concatenate([[0.0], np.cumsum(chords)]) / speed
+    assert spline.period == pytest.approx(chords.sum() / speed)
+    np.testing.assert_allclose(spline.derivatives(knots[:-1])[0], waypoints, atol=1e-12)
+    # closed to third order: the end of one lap meets the start of the next
+    D = spline.derivatives(np.array([0.0, spline.period - 1e-9]))
+    np.testing.assert_allclose(D[:, 0], D[:, 1], atol=1e-6)
+
+
+@pytest.mark.parametrize("speed", [0.0, -0.5, np.inf, np.nan])
+def test_a_closed_spline_refuses_a_speed_that_is_not_positive(speed):
+    from sqpmpc.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match="speed must be positive"):
+        ClosedSpline([[0, 0], [1, 0], [0, 1]], speed=speed)

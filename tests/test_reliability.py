@@ -11,7 +11,8 @@ from experiments.results import summarize, trajectory_csv
 from experiments.runs import RunConfig, run
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
-from sqpmpc.controllers import MDMPC, NMPC, RDMPC
+from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC
+from sqpmpc.controllers.base import shift
 from sqpmpc.errors import BackendError
 from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
 from sqpmpc.simulation import simulate
@@ -162,25 +163,73 @@ def test_an_overrun_time_budget_applies_the_safe_command_and_is_counted():
     assert summarize(result)["mean_position_error_last_10s"] < 0.5
 
 
-def test_a_late_step_applies_what_was_ready_on_time():
+@pytest.mark.parametrize("ready_contracts", [True, False])
+def test_a_late_step_applies_what_was_ready_on_time(ready_contracts, monkeypatch):
+    """Late: the shifted previous solution if it meets the contraction, else the law."""
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     law = Backstepping(reference)
     x = np.array([0.5, 0, 0, 0, 0, 0.0])
     slow = SlowBackend(cost=0.0)
-    ctrl = RDMPC(vehicle, reference, law=law, horizon=5, backend=slow, t_max=0.1, clock=slow.clock,
-                 stop_at_deadline=False)
+    ctrl = RDMPC(vehicle, reference, law=law, horizon=5, backend=slow, t_max=0.1,
+                 clock=slow.clock, stop_at_deadline=False)
     ctrl.command(0.0, x)
     ready = ctrl.assumed.current.copy()  # the shifted solution of step 0
+    asked = []
+
+    def contracts(t, x_now, tau0):
+        asked.append(np.array(tau0))
+        return ready_contracts
+
+    monkeypatch.setattr(ctrl, "contracts", contracts)
     slow.cost = 1.0
     cmd = ctrl.command(0.1, x)
     assert cmd.stats.status == "fallback:time_budget"
-    if ctrl.contracts(0.1, x, ready[0]):  # still feasible: it is what gets applied
-        np.testing.assert_allclose(cmd.tau, ready[0], atol=1e-9)
+    np.testing.assert_array_equal(asked[-1], ready[0])  # judged on the first ready input
+    if ready_contracts:
+        np.testing.assert_allclose(cmd.tau, vehicle.generalize(vehicle.allocate(ready[0])),
+                                   atol=1e-9)
+        np.testing.assert_array_equal(ctrl.assumed.current, shift(ready))  # (16) goes on
     else:
         np.testing.assert_allclose(
             cmd.thrusts, np.clip(vehicle.allocate(law.law(0.1, x)), -500, 500)
         )
+
+
+def test_a_failed_dmpc_step_keeps_its_shifted_assumed_thrusts():
+    """Every subproblem fails: the shifted assumed thrusts are applied, not the law."""
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    backend = FaultyBackend("raise", every=10**9)  # healthy for step 1
+    ctrl = DMPC(vehicle, reference, horizon=5, law=Backstepping(reference), backend=backend)
+    x = np.array([0.5, 0, 0, 0, 0, 0.0])
+    ctrl.command(0.0, x)
+    assumed = ctrl.assumed.current.copy()
+    backend.every = 1  # from now on every QP raises
+    cmd = ctrl.command(0.1, x)
+    assert cmd.stats.status == "fallback:backend_error"
+    np.testing.assert_allclose(cmd.tau, vehicle.generalize(vehicle.allocate(assumed[0])),
+                               atol=1e-9)
+    np.testing.assert_array_equal(ctrl.assumed.current, shift(assumed))
+
+
+def test_an_rti_step_whose_qp_fails_applies_the_shifted_plan():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    backend = FaultyBackend("fail", every=10**9)
+    ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), backend=backend,
+                rti=True)
+    x = np.array([0.5, 0, 0, 0, 0, 0.0])
+    first = ctrl.command(0.0, x)
+    assert first.stats.status == "ok"
+    # both in ms: the feedback is the centralized subproblem's time, within the step's
+    assert first.stats.extra["feedback_ms"] == pytest.approx(first.stats.subproblems[0].solve_ms)
+    assert first.stats.extra["feedback_ms"] <= first.stats.solve_ms
+    plan = ctrl.warm_start(0.1)  # the shifted solution of step 0
+    backend.every = 1
+    cmd = ctrl.command(0.1, x)
+    assert cmd.stats.status == "fallback:qp_failed"
+    np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
 
 
 class NaNModel:

@@ -342,3 +342,42 @@ def test_solve_rejects_bad_data():
     bad[0] = np.nan
     with pytest.raises(InvalidParameterError, match="finite"):
         solve(ocp, bad, x_ref)
+
+
+class _JacobianTurnsNaN:
+    """The Falcon model whose Jacobians (not its states) turn NaN from call ``bad_from`` on."""
+
+    def __init__(self, inner, bad_from):
+        self.inner, self.calls, self.bad_from = inner, 0, bad_from
+        self.nx, self.nu, self.n_params = inner.nx, inner.nu, inner.n_params
+
+    def rollout(self, *args):
+        return self.inner.rollout(*args)
+
+    def linearize(self, *args):
+        self.calls += 1
+        X, A, B = self.inner.linearize(*args)
+        if self.calls >= self.bad_from:
+            A = np.full_like(A, np.nan)
+        return X, A, B
+
+
+@pytest.mark.parametrize("bad_from, message", [
+    (1, "NaN or inf in the model at the initial guess"), (2, "NaN or inf in the model")])
+def test_a_model_whose_jacobians_turn_nan_ends_the_python_loop_with_a_status(bad_from, message):
+    ocp, x0, x_ref = falcon_instance("eight", 5, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    model = _JacobianTurnsNaN(ocp.dynamics, bad_from)
+    sick = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
+    r = SQPSolver(sick, settings=TIGHT).solve(x0, x_ref)
+    assert r.status is SQPStatus.NUMERICAL_ERROR and r.message == message
+    assert np.isfinite(r.U).all() and np.isfinite(r.cost)  # the last finite iterate
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_the_python_loop_returns_the_states_of_its_inputs(formulation):
+    ocp, x0, x_ref = falcon_instance("eight", 12, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    r = SQPSolver(ocp, settings=TIGHT, formulation=formulation, compiled=False).solve(x0, x_ref)
+    assert r.status.converged
+    np.testing.assert_allclose(r.X, ocp.dynamics.rollout(x0, r.U, np.zeros((12, 9))),
+                               rtol=1e-12, atol=1e-12)
+    assert r.cost == pytest.approx(_falcon_cost(ocp, x0, x_ref, r.U), rel=1e-12)

@@ -65,6 +65,13 @@ API_CASES = [
         ["positive semidefinite", "-1", "nonnegative"],
     ),
     (
+        "rows passed to an OCP built without them",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), G=np.ones((1, 20)),
+                                        g=np.ones(1)),
+        DimensionError,
+        ["n_general = 0", "build it with n_general > 0"],
+    ),
+    (
         "non-symmetric weight",
         lambda: _ocp(P=I6 + np.triu(np.ones((6, 6)), 1)),
         InvalidParameterError,
