@@ -157,6 +157,12 @@ API_CASES = [
         ["'rk45'", "euler"],
     ),
     (
+        "unknown discretization of a vehicle",
+        lambda: FalconVehicle(method="x"),
+        UnknownNameError,
+        ["'x'", "euler, rk4"],
+    ),
+    (
         "NaN in the initial state",
         lambda: RunConfig(initial_state=(np.nan, 0, 0, 0, 0, 0)),
         NonFiniteError,
