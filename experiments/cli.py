@@ -18,11 +18,18 @@ EXIT_USAGE = 2
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors and exit status 2."""
+    """argparse with one-line errors, exit status 2, and each option's default in its help."""
 
     def error(self, message: str):  # noqa: D102
         sys.stderr.write(f"sqpmpc: error: {message} (see {self.prog} --help)\n")
         raise SystemExit(EXIT_USAGE)
+
+    def add_argument(self, *args, **kwargs):  # noqa: D102
+        action = super().add_argument(*args, **kwargs)
+        if (action.help and action.default not in (None, False, argparse.SUPPRESS)
+                and "default" not in action.help):
+            action.help += " (default: %(default)s)"
+        return action
 
 
 def _vector(n: int, what: str):
@@ -265,19 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--contraction", default="sampled", choices=CONTRACTIONS,
                    help="mDMPC/rDMPC contraction constraint (default: %(default)s)")
     p.set_defaults(func=_bench)
-    _show_defaults(parser)
     return parser
-
-
-def _show_defaults(parser: argparse.ArgumentParser) -> None:
-    """Append each option's default to its help, where the help does not show it."""
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for sub_parser in action.choices.values():
-                _show_defaults(sub_parser)
-        elif (action.help and action.default not in (None, False, argparse.SUPPRESS)
-              and "default" not in action.help):
-            action.help += " (default: %(default)s)"
 
 
 def main(argv: list[str] | None = None) -> int:
