@@ -136,3 +136,39 @@ def test_a_backend_object_without_the_interface_is_refused_with_what_it_lacks():
 
     with pytest.raises(InvalidParameterError, match="needs phase_time, which Half lacks"):
         make_backend(Half())
+
+
+@pytest.mark.parametrize("name", available_backends())
+def test_an_unbounded_qp_is_never_reported_usable(name):
+    """min -x1 with a zero Hessian and no bound on x1: no minimizer exists."""
+    from sqpmpc.errors import BackendError
+
+    backend = make_backend(name)
+    H, q = np.zeros((2, 2)), np.array([-1.0, 0.0])
+    lb, ub = np.array([-np.inf, -1.0]), np.array([np.inf, 1.0])
+    try:
+        solution = backend.solve(H, q, lb, ub, None, None)
+    except BackendError:  # a solver that needs a definite Hessian may refuse: also safe
+        return
+    assert not solution.status.usable, (name, solution.status, solution.x)
+
+
+@pytest.mark.parametrize("name, compiled", [("osqp", True), ("osqp", False)]
+                         + [(n, False) for n in ("clarabel", "daqp", "qpsolvers:osqp")
+                            if n in available_backends()])
+def test_an_infeasible_row_makes_the_sqp_solve_report_qp_failed(name, compiled):
+    """The first thrusts must sum to 5000 N, beyond four thrusts of 500 N."""
+    from sqpmpc import OCP, SQPSettings, SQPSolver, SQPStatus
+    from sqpmpc.controllers.nmpc import centralized_ocp
+
+    base = centralized_ocp(FalconVehicle(), 2)
+    ocp = OCP(base.dynamics, 2, base.Q, base.R, base.P, base.lb, base.ub, n_general=1)
+    G = np.zeros((1, 8))
+    G[0, :4] = -1.0  # -sum(u_0) <= -5000
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    x0 = np.array([0.5, 0, 0, 0, 0, 0.0])
+    solver = SQPSolver(ocp, name, SQPSettings(warn=False), compiled=compiled)
+    result = solver.solve(x0, reference.states(np.arange(3) * 0.1, x0), G=G,
+                          g=np.array([-5000.0]))
+    assert result.status is SQPStatus.QP_FAILED and not result.status.usable
+    assert "the initial guess violates G U <= g" in result.message

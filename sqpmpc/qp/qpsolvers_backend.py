@@ -23,6 +23,8 @@ _TOLERANCES = {
 _TOLERANCE_OPTIONS = ("eps_abs", "tol_gap_abs", "primal_tol", "eps", "tol", "abstol")
 #: The tolerance assumed for a solver run at its own defaults, for (9).
 DEFAULT_EPS = 1e-9
+#: The finite stand-in for an infinite bound, for solvers that need finite bounds.
+BIG_BOUND = 1e20
 
 
 def _iterations(extras) -> int | None:
@@ -63,7 +65,7 @@ class QpsolversBackend:
         P = sp.csc_matrix(H) if self.sparse else H
         Gm = None if G is None else (sp.csc_matrix(G) if self.sparse else G)
         # Infinite bounds are replaced by a large finite one for solvers that need it.
-        lbf, ubf = np.maximum(lb, -1e20), np.minimum(ub, 1e20)
+        lbf, ubf = np.maximum(lb, -BIG_BOUND), np.minimum(ub, BIG_BOUND)
         problem = qpsolvers.Problem(P, q, Gm, h, None, None, lbf, ubf)
         try:
             with warnings.catch_warnings():
@@ -77,8 +79,14 @@ class QpsolversBackend:
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
             return QPSolution(None, None, QPStatus.FAILED, _iterations(sol.extras),
                               f"{self.solver}: no solution found")
-        return QPSolution(np.asarray(sol.x, dtype=np.float64), _duals(sol, G), QPStatus.SOLVED,
-                          _iterations(sol.extras), f"{self.solver}: solved")
+        x = np.asarray(sol.x, dtype=np.float64)
+        at_stand_in = (np.isinf(lb) & (x <= -0.5 * BIG_BOUND)) | (np.isinf(ub)
+                                                                  & (x >= 0.5 * BIG_BOUND))
+        if at_stand_in.any():  # the QP is unbounded, not solved
+            return QPSolution(None, None, QPStatus.FAILED, _iterations(sol.extras),
+                              f"{self.solver}: unbounded (a variable reached +-{BIG_BOUND:g})")
+        return QPSolution(x, _duals(sol, G), QPStatus.SOLVED, _iterations(sol.extras),
+                          f"{self.solver}: solved")
 
 
 def _duals(sol, G) -> np.ndarray | None:
