@@ -192,6 +192,23 @@ def theorem3_on(trajectory: str, steps: int):
     return reference.states(0.0)[0], lambda x0: theorem3_condition(law, x0, TAU_MAX, bounds)
 
 
+def run_config(spec: SweepRun, x0: np.ndarray) -> RunConfig:
+    """The closed loop of one sweep run from the initial state ``x0``."""
+    return RunConfig(
+        controller=spec.controller,
+        trajectory=spec.trajectory,
+        steps=spec.steps,
+        horizon=spec.horizon or 5,
+        plant_error=spec.plant_error,
+        disturbance="paper" if spec.disturbance_scale > 0 else "none",
+        disturbance_scale=spec.disturbance_scale or 1.0,
+        initial_state=tuple(float(v) for v in x0),
+        backend=spec.backend or "osqp",
+        rti=spec.rti,
+        contraction=spec.contraction if spec.controller in ("mdmpc", "rdmpc") else "sampled",
+    )
+
+
 def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
     """Run one closed loop and summarize it as a row; an exception becomes the row's error."""
     start = time.perf_counter()
@@ -215,20 +232,7 @@ def execute(spec: SweepRun, trajectory_dir: str | None = None) -> dict:
         x0 = x_d0 + np.asarray(spec.offset)
         bound = condition(x0)
         row.update(chi0_norm=bound.chi_norm, theorem3_lhs=bound.lhs, theorem3_holds=bound.holds)
-        config = RunConfig(
-            controller=spec.controller,
-            trajectory=spec.trajectory,
-            steps=spec.steps,
-            horizon=spec.horizon or 5,
-            plant_error=spec.plant_error,
-            disturbance="paper" if spec.disturbance_scale > 0 else "none",
-            disturbance_scale=spec.disturbance_scale or 1.0,
-            initial_state=tuple(float(v) for v in x0),
-            backend=spec.backend or "osqp",
-            rti=spec.rti,
-            contraction=spec.contraction if spec.controller in ("mdmpc", "rdmpc") else "sampled",
-        )
-        result = run(config)
+        result = run(run_config(spec, x0))
         if result.stop_reason == "keyboard_interrupt":  # not finished: a rerun redoes it
             raise KeyboardInterrupt
         if trajectory_dir is not None:

@@ -251,3 +251,22 @@ def test_every_mpc_controller_takes_the_same_keywords_in_one_order():
         assert all(p.kind is p.KEYWORD_ONLY for p in params[2:]), cls
         names = [p.name for p in params[2:]]
         assert names[:len(shared)] == shared, (cls, names)
+
+
+def test_dmpc_never_relaxes_and_its_subproblems_say_so():
+    """Algorithm 1 has no contraction rows, so nothing can be relaxed."""
+    result = run(RunConfig(controller="dmpc", trajectory="eight", steps=15))
+    assert all(not sub.relaxed for s in result.stats for sub in s.subproblems)
+    assert "relaxed" not in result.status
+
+
+def test_rdmpc_defaults_are_algorithm_3s_and_n_never_grows_past_nominal():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = RDMPC(vehicle, reference, law=Backstepping(reference), horizon=5,
+                 adapt_horizon=True)
+    assert (ctrl.t_max, ctrl.i_max, ctrl.alpha, ctrl.delta_i1, ctrl.delta_i2) == (
+        0.1, 500, 0.5, 10, 10)
+    for _ in range(3):  # fast steps at the nominal N: the cap rises, N stays
+        ctrl.adapt(0.0)
+    assert ctrl.current_horizon == 5 and ctrl.i_max == 530

@@ -270,3 +270,33 @@ def test_reference_bounds_are_the_largest_speed_and_acceleration_along_the_refer
     eta_ddot = np.diff(eta, n=2, axis=0) / dt**2
     assert e1 == pytest.approx(np.max(np.linalg.norm(eta_dot, axis=1)), rel=1e-3)
     assert e2 == pytest.approx(np.max(np.linalg.norm(eta_ddot, axis=1)), rel=1e-3)
+
+
+@pytest.mark.parametrize("controller, scale, contraction", [
+    ("mdmpc", 3.0, "paper"), ("rdmpc", 0.5, "sampled"), ("nmpc", 0.0, "paper")])
+def test_a_sweep_run_becomes_the_closed_loop_it_names(controller, scale, contraction):
+    from experiments.sweep import SweepRun, run_config
+
+    spec = SweepRun(controller, "eight", 7, 0.2, scale, "osqp", 1, (0.1, 0, 0, 0, 0, 0), 40,
+                    contraction=contraction)
+    config = run_config(spec, np.array([1.0, 2.0, 0.3, 0.0, 0.0, 0.0]))
+    assert (config.controller, config.trajectory, config.horizon, config.steps) == (
+        controller, "eight", 7, 40)
+    assert config.plant_error == 0.2 and config.initial_state == (1.0, 2.0, 0.3, 0.0, 0.0, 0.0)
+    if scale > 0:  # the paper's disturbance at the run's scale
+        assert (config.disturbance, config.disturbance_scale) == ("paper", scale)
+    else:
+        assert config.disturbance == "none"
+    if controller in ("mdmpc", "rdmpc"):
+        assert config.contraction == contraction
+
+
+def test_the_papers_disturbance_is_section_5_3s_at_any_scale():
+    from experiments.runs import CyclicDisturbance
+
+    for scale in (1.0, 2.5):
+        w = CyclicDisturbance(scale)
+        for t in (0.0, 0.7, 3.1, 12.0):
+            expected = scale * np.array([20 * np.sin(t), 30 * np.cos(0.5 * t),
+                                         20 * np.sin(0.2 * t)])
+            np.testing.assert_allclose(w(t), expected, rtol=1e-15, atol=1e-12)
