@@ -243,3 +243,14 @@ def test_subproblems_csv_holds_each_steps_recorded_statistics(tmp_path):
             assert int(row[f"{sub.name}_sqp_iter"]) == sub.sqp_iter
             assert float(row[f"{sub.name}_solve_ms"]) == sub.solve_ms
             assert row[f"{sub.name}_sqp_status"] == sub.sqp_status
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.05])
+def test_summary_json_states_the_runs_sampling_period_and_length(tmp_path, dt):
+    out = tmp_path / "run"
+    assert main(["simulate", "--controller", "bsc", "--steps", "7", "--dt", str(dt),
+                 "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["dt"] == dt and summary["steps"] == 7
+    lines = (out / "trajectory.csv").read_text().splitlines()
+    assert float(lines[-1].split(",")[0]) == pytest.approx(7 * dt)
