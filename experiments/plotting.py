@@ -32,14 +32,21 @@ def save_run_plots(result, out_dir: Path) -> None:
     """path.png (path against the reference) and thrusts.png (each thrust, with its limit)."""
     name = str(result.meta.get("controller", "run"))
     channels = result.channels
-    east, north = channels.position[:2]  # the plane of the path
+    colour, label = COLOURS.get(name, "tab:orange"), LABELS.get(name, name)
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(result.x_d[:, east], result.x_d[:, north], color="black", lw=1.2, label="REF")
-    ax.plot(result.x[:, east], result.x[:, north], color=COLOURS.get(name, "tab:orange"), lw=1.2,
-            label=LABELS.get(name, name))
-    ax.set_xlabel(f"{channels.states[east]} (m)")
-    ax.set_ylabel(f"{channels.states[north]} (m)")
-    ax.axis("equal")
+    if len(channels.position) >= 2:  # the path in the plane of its first two coordinates
+        east, north = channels.position[:2]
+        ax.plot(result.x_d[:, east], result.x_d[:, north], color="black", lw=1.2, label="REF")
+        ax.plot(result.x[:, east], result.x[:, north], color=colour, lw=1.2, label=label)
+        ax.set_xlabel(f"{channels.states[east]} (m)")
+        ax.set_ylabel(f"{channels.states[north]} (m)")
+        ax.axis("equal")
+    else:  # one coordinate: against time
+        along = channels.position[0]
+        ax.plot(result.t, result.x_d[:, along], color="black", lw=1.2, label="REF")
+        ax.plot(result.t, result.x[:, along], color=colour, lw=1.2, label=label)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(f"{channels.states[along]} (m)")
     ax.legend()
     save_figure(fig, Path(out_dir) / "path")
     thrusters = result.channels.thrusters

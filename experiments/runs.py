@@ -177,7 +177,7 @@ def run(config: RunConfig, progress=None) -> SimulationResult:
     controller = build_controller(config, vehicle, reference, law)
     plant_parameters = model.with_hydrodynamic_error(config.plant_error)
     disturbance = (CyclicDisturbance(config.disturbance_scale) if config.disturbance == "paper"
-                   else NoDisturbance())
+                   else NoDisturbance(vehicle.n_force))
 
     def plant_step(x, tau):
         return step(x, tau, plant_parameters, config.dt, config.method)

@@ -20,11 +20,11 @@ from .vehicle import Channels, Reference
 
 
 class NoDisturbance:
-    """w(t) = 0."""
+    """w(t) = 0, one entry per generalized force."""
 
     name = "none"
 
-    def __init__(self, n_force: int = 3) -> None:
+    def __init__(self, n_force: int) -> None:
         self._zero = np.zeros(n_force)
 
     def __call__(self, t: float) -> np.ndarray:
@@ -146,7 +146,7 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     steps = positive_int(steps, "steps")
     dt = positive_float(dt, "dt (s)")
     x0 = as_array(x0, "initial state", (None,))
-    disturbance = disturbance or NoDisturbance()
+    disturbance = disturbance or NoDisturbance(len(channels.forces))
     controller.reset()
     log = _Recorder(steps, x0)
     stop_reason, done = "", 0

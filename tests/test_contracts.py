@@ -89,3 +89,43 @@ def test_the_line_search_cuts_a_step_that_overshoots_and_keeps_sufficient_decrea
     np.testing.assert_allclose(U_try, optimum, atol=0.5)
     # an ascent direction is never accepted
     assert solver._line_search(data, U, -d, J, -slope, True)[1] is None
+
+
+def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path):
+    """A 1-DOF craft with one force and two thrusters, not a Falcon: names come from it."""
+    from experiments.results import summarize, trajectory_columns, write_result
+    from sqpmpc.controllers.base import Command, StepStats
+    from sqpmpc.simulation import simulate
+    from sqpmpc.vehicle import Channels
+
+    channels = Channels(states=("p", "v"), forces=("F",), thrusters=("left", "right"),
+                        position=(0,), pose=(0,))
+
+    class Hold:  # a PD law on the position, split over the two thrusters
+        name, horizon = "pd", None
+
+        def reset(self):
+            pass
+
+        def command(self, t, x):
+            force = -4.0 * x[0] - 3.0 * x[1]
+            return Command(np.array([force]), np.array([force, force]) / 2,
+                           StepStats(status="ok", solve_ms=0.0))
+
+    class Origin:
+        name = "origin"
+
+        def states(self, t, x_now=None):
+            return np.zeros((np.size(t), 2))
+
+    def plant(x, tau):  # a unit mass, Euler at 0.1 s
+        return x + 0.1 * np.array([x[1], tau[0]])
+
+    result = simulate(plant, Hold(), Origin(), [1.0, 0.0], 200, 0.1, channels=channels)
+    np.testing.assert_allclose(result.position_error(), np.abs(result.x[:, 0]))
+    assert result.final_error(1.0) < 0.05
+    write_result(result, tmp_path, plots=True)
+    header = (tmp_path / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header == trajectory_columns(channels)
+    assert header[:7] == ["t", "p", "v", "p_d", "F", "left", "right"]
+    assert summarize(result)["converged"] and (tmp_path / "thrusts.png").exists()
