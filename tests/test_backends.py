@@ -6,7 +6,14 @@ import pytest
 from models.falcon import FALCON, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import NMPC
-from sqpmpc.qp import ClarabelBackend, DAQPBackend, OSQPBackend, available_backends, make_backend
+from sqpmpc.qp import (
+    ClarabelBackend,
+    DAQPBackend,
+    OSQPBackend,
+    QPStatus,
+    available_backends,
+    make_backend,
+)
 
 
 def _first_thrusts(backend, steps=40):
@@ -172,3 +179,21 @@ def test_an_infeasible_row_makes_the_sqp_solve_report_qp_failed(name, compiled):
                           g=np.array([-5000.0]))
     assert result.status is SQPStatus.QP_FAILED and not result.status.usable
     assert "the initial guess violates G U <= g" in result.message
+
+
+@pytest.mark.parametrize("status", ["non-convex", "unsolved", "interrupted", "problem non convex"])
+def test_an_osqp_status_without_a_mapping_is_a_failure(status):
+    from sqpmpc.qp.osqp_native import osqp_solution
+
+    solution = osqp_solution(status, 12, np.zeros(2), np.zeros(2))
+    assert solution.status is QPStatus.FAILED and solution.x is None
+    assert solution.iterations == 12 and solution.message == status
+
+
+@pytest.mark.parametrize("extras, count", [
+    ({"iterations": 7}, 7), ({"iter": 4}, 4), ({"iter_count": np.array([2, 3])}, 5),
+    ({"info": type("Info", (), {"iter": 9})()}, 9), ({}, None), (None, None)])
+def test_a_qpsolvers_solvers_own_iteration_count_is_read_from_where_it_reports_it(extras, count):
+    from sqpmpc.qp.qpsolvers_backend import _iterations
+
+    assert _iterations(extras) == count
