@@ -90,13 +90,15 @@ class SimulationResult:
 
 
 class _Recorder:
-    """The arrays of a run, sized at the first command (when the output sizes are known)."""
+    """The arrays of a run, sized by the vehicle's channels."""
 
-    def __init__(self, steps: int, x0: np.ndarray) -> None:
+    def __init__(self, steps: int, x0: np.ndarray, channels: Channels) -> None:
         self.x = np.empty((steps + 1, x0.size))
         self.x[0] = x0
-        self.steps = steps
-        self.tau = self.thrusts = self.w = np.zeros((0, 0))
+        n_force, n_thrusters = len(channels.forces), len(channels.thrusters)
+        self.tau = np.zeros((steps, n_force))
+        self.thrusts = np.zeros((steps, n_thrusters))
+        self.w = np.zeros((steps, n_force))
         self.solve_ms = np.zeros(steps)
         self.sqp_iter = np.zeros(steps, dtype=np.int64)
         self.qp_iter = np.zeros(steps, dtype=np.int64)
@@ -105,10 +107,6 @@ class _Recorder:
 
     def record(self, k: int, cmd, w: np.ndarray) -> None:
         """Step k's command and disturbance."""
-        if k == 0:
-            self.tau = np.zeros((self.steps, cmd.tau.size))
-            self.thrusts = np.zeros((self.steps, cmd.thrusts.size))
-            self.w = np.zeros((self.steps, cmd.tau.size))
         self.tau[k], self.thrusts[k], self.w[k] = cmd.tau, cmd.thrusts, w
         self.solve_ms[k] = cmd.stats.solve_ms
         self.sqp_iter[k], self.qp_iter[k] = cmd.stats.sqp_iter, cmd.stats.qp_iter
@@ -148,7 +146,7 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     x0 = as_array(x0, "initial state", (None,))
     disturbance = disturbance or NoDisturbance(len(channels.forces))
     controller.reset()
-    log = _Recorder(steps, x0)
+    log = _Recorder(steps, x0, channels)
     stop_reason, done = "", 0
     try:
         for k in range(steps):

@@ -129,3 +129,32 @@ def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path
     assert header == trajectory_columns(channels)
     assert header[:7] == ["t", "p", "v", "p_d", "F", "left", "right"]
     assert summarize(result)["converged"] and (tmp_path / "thrusts.png").exists()
+
+
+def test_a_run_interrupted_at_its_first_step_still_writes_its_files(tmp_path):
+    """KeyboardInterrupt before any command: the files say so, nothing raises."""
+    import json
+
+    from experiments.results import write_result
+    from models.falcon import FalconVehicle
+    from sqpmpc.simulation import simulate
+
+    class Interrupted:
+        name, horizon = "interrupted", None
+
+        def reset(self):
+            pass
+
+        def command(self, t, x):
+            raise KeyboardInterrupt
+
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    result = simulate(lambda x, tau: x, Interrupted(), reference, np.zeros(6), 50, 0.1,
+                      channels=vehicle.channels)
+    assert result.steps == 0 and result.stop_reason == "keyboard_interrupt"
+    summary = write_result(result, tmp_path, plots=True)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["interrupted"] and on_disk["steps"] == 0 and not on_disk["converged"]
+    assert summary["max_abs_force"] == [] and summary["max_abs_thrust"] == 0.0
+    assert len((tmp_path / "trajectory.csv").read_text().splitlines()) == 2  # header, x(0)

@@ -51,7 +51,7 @@ def test_a_command_beyond_the_limits_is_recorded_and_not_applied():
                       channels=vehicle.channels)
     excessive = result.preclip_excess > 1e-6
     assert excessive.any()  # the accounting sees it
-    assert all(s.startswith("fallback:")
+    assert all(s == "fallback:thrust_limit"
                for s, e in zip(result.status, excessive, strict=True) if e)
     assert summarize(result)["max_preclip_excess"] == pytest.approx(result.preclip_excess.max())
 
@@ -270,3 +270,60 @@ def test_rdmpc_defaults_are_algorithm_3s_and_n_never_grows_past_nominal():
     for _ in range(3):  # fast steps at the nominal N: the cap rises, N stays
         ctrl.adapt(0.0)
     assert ctrl.current_horizon == 5 and ctrl.i_max == 530
+
+
+def test_every_controller_times_its_steps_and_names_its_problems(runs):
+    for (controller, _), result in runs.items():
+        assert all(0.0 < s.solve_ms < 1e3 for s in result.stats), controller  # ms
+        names = {sub.name for s in result.stats[1:] for sub in s.subproblems}
+        expected = {"centralized"} if controller == "nmpc" else {"surge", "sway", "yaw"}
+        assert names == expected, controller
+        summary = summarize(result)
+        assert summary["flops_a_priori_mean"] == pytest.approx(
+            np.mean([s.flops_a_priori for s in result.stats]))
+        assert summary["flops_measured_mean"] == pytest.approx(
+            np.mean([s.flops_measured for s in result.stats]))
+
+
+@pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "mdmpc"])
+def test_a_heading_one_turn_away_gives_the_same_command(controller):
+    """psi and psi + 2 pi are one pose: the reference follows the vehicle's branch."""
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("eight"), FALCON)
+    x = np.array([0.3, -0.2, 0.4, 0.1, 0.0, 0.05])
+    turned = x + np.array([0, 0, 2 * np.pi, 0, 0, 0])
+    commands = []
+    for state in (x, turned):
+        ctrl = build_controller(RunConfig(controller=controller, trajectory="eight"), vehicle,
+                                reference, Backstepping(reference))
+        commands.append(ctrl.command(0.0, state).tau)
+    np.testing.assert_allclose(commands[0], commands[1], atol=1e-6)
+
+
+def test_the_defaults_are_the_papers_horizon_and_the_given_settings_reach_every_subproblem():
+    from sqpmpc.controllers import MDMPC, NMPC
+    from sqpmpc.sqp import SQPSettings
+
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    settings = SQPSettings(max_iter=7, kkt_tol=1e-5)
+    for ctrl in (NMPC(vehicle, reference, settings=settings),
+                 DMPC(vehicle, reference, settings=settings),
+                 MDMPC(vehicle, reference, law=law, settings=settings)):
+        assert ctrl.horizon == 5
+        solvers = ([ctrl.solver] if isinstance(ctrl, NMPC)
+                   else [p.solver for p in ctrl.problems(5)])
+        assert all(s.settings.max_iter == 7 and s.settings.kkt_tol == 1e-5 for s in solvers)
+
+
+def test_concurrent_dmpc_uses_a_worker_per_core_beyond_the_callers():
+    import os
+
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    with DMPC(vehicle, reference, parallel=True) as ctrl:
+        assert ctrl.workers == min(3, os.cpu_count() or 1) - 1
+        cmd = ctrl.command(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]))
+        assert ("handoff_ms" in cmd.stats.extra) == (ctrl.workers > 0)
+    assert DMPC(vehicle, reference).workers == 0

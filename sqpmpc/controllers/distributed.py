@@ -171,6 +171,11 @@ class DMPC:
         self.assumed: AssumedThrusts | None = None  #: None until step 1 solves (7)
         self.last_step = StepRecord()
 
+    @property
+    def workers(self) -> int:
+        """Worker threads beside the caller's with ``parallel=True``: min(3, cores) - 1."""
+        return self._workers if self.parallel else 0
+
     def close(self) -> None:
         """Stop the worker threads of ``parallel=True`` (idempotent)."""
         if self._pool is not None:
