@@ -84,6 +84,10 @@ def test_faulty_backend_gives_valid_commands_and_counts_faults(mode, kind):
     assert np.all(np.isfinite(result.x))
     fallbacks = [s for s in result.status if s.startswith("fallback:")]
     assert fallbacks, "a fault must be recorded in the step's status"
+    # the reason names the fault: a raising backend, or a QP that failed (its SQP status)
+    expected = {"raise": "fallback:backend_error", "fail": "fallback:qp_failed",
+                "garbage": "fallback:qp_failed"}[mode]
+    assert expected in fallbacks, (mode, set(fallbacks))
     assert summarize(result)["fallbacks"]
     assert summarize(result)["mean_position_error_last_10s"] < 0.5  # still tracking
 
