@@ -158,3 +158,70 @@ def test_a_run_interrupted_at_its_first_step_still_writes_its_files(tmp_path):
     assert on_disk["interrupted"] and on_disk["steps"] == 0 and not on_disk["converged"]
     assert summary["max_abs_force"] == [] and summary["max_abs_thrust"] == 0.0
     assert len((tmp_path / "trajectory.csv").read_text().splitlines()) == 2  # header, x(0)
+
+
+def test_a_command_clipped_by_more_than_rounding_is_marked_and_a_fallback_keeps_its_reason():
+    from models.falcon import FalconVehicle
+    from sqpmpc.controllers.base import PRECLIP_TOL, SafeCommand, StepStats
+
+    safe = SafeCommand(FalconVehicle(), None)
+    ok = StepStats(status="ok", solve_ms=1.0)
+    clipped = safe.command(np.array([600.0, 0, 0, 0]), ok)
+    assert clipped.stats.status == "fallback:clipped"
+    assert clipped.stats.preclip_excess == pytest.approx(100.0)
+    assert np.abs(clipped.thrusts).max() == 500.0
+    assert safe.command(np.array([500.0 + PRECLIP_TOL / 2, 0, 0, 0]), ok).stats.status == "ok"
+    failed = StepStats(status="fallback:qp_failed", solve_ms=1.0)
+    assert safe.command(np.array([600.0, 0, 0, 0]), failed).stats.status == "fallback:qp_failed"
+
+
+def test_a_plant_state_that_turns_non_finite_ends_the_run_with_that_step_recorded():
+    from models.falcon import FalconVehicle
+    from sqpmpc.controllers import BacksteppingController
+    from sqpmpc.simulation import simulate
+
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    calls = []
+
+    def plant(x, tau):
+        calls.append(1)
+        return step(x, tau) * (np.nan if len(calls) == 4 else 1.0)
+
+    result = simulate(plant, BacksteppingController(vehicle, Backstepping(reference)), reference,
+                      np.array([0.5, 0, 0, 0, 0, 0.0]), 50, 0.1, channels=vehicle.channels)
+    assert result.stop_reason == "non_finite_state" and result.steps == 4
+    assert result.x.shape == (5, 6) and np.isnan(result.x[-1]).all()
+    assert np.isfinite(result.x[:-1]).all() and result.t[-1] == pytest.approx(0.4)
+
+
+def test_the_controllers_record_non_convergence_instead_of_warning():
+    import warnings
+
+    from models.falcon import FalconVehicle
+    from sqpmpc.controllers import NMPC
+
+    reference = FalconReference(trajectory_by_name("eight"), FALCON)
+    ctrl = NMPC(FalconVehicle(), reference, settings=SQPSettings(max_iter=1, kkt_tol=1e-14))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an SQPConvergenceWarning would raise here
+        cmd = ctrl.command(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]))
+    assert cmd.stats.subproblems[0].sqp_status == "max_iterations"
+
+
+def test_a_reference_input_enters_the_cost_of_a_checked_solve():
+    from models.falcon import FalconVehicle
+
+    vehicle = FalconVehicle()
+    ocp = centralized_ocp(vehicle, 5)
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    x0 = np.array([0.5, 0, 0, 0, 0, 0.0])
+    x_ref = reference.states(np.arange(6) * 0.1, x0)
+    u_ref = np.full((5, 4), 300.0)
+    for compiled in (True, False):
+        result = SQPSolver(ocp, settings=SQPSettings(warn=False), compiled=compiled).solve(
+            x0, x_ref, u_ref=u_ref)
+        assert result.cost == pytest.approx(
+            cost(result.X, result.U, x_ref, u_ref, ocp.stage_weights, ocp.R), rel=1e-12)
+        assert result.cost != pytest.approx(
+            cost(result.X, result.U, x_ref, np.zeros_like(u_ref), ocp.stage_weights, ocp.R))

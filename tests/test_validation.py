@@ -72,6 +72,31 @@ API_CASES = [
         ["n_general = 0", "build it with n_general > 0"],
     ),
     (
+        "a NaN bound",
+        lambda: _ocp(lb=np.nan),
+        InvalidParameterError,
+        ["lb", "NaN"],
+    ),
+    (
+        "a massless yaw inertia",
+        lambda: FalconParameters(I_z=0.0),
+        InvalidParameterError,
+        ["FalconParameters.I_z must be positive", "got 0.0"],
+    ),
+    (
+        "added mass beyond the mass",
+        lambda: FalconParameters(X_udot=1.0, m=0.5),
+        InvalidParameterError,
+        ["M_udot = m - added mass must be positive"],
+    ),
+    (
+        "a sweep over an unknown controller",
+        lambda: __import__("experiments.sweep", fromlist=["SweepDesign"]).SweepDesign(
+            controllers=("lqr",)),
+        UnknownNameError,
+        ["controller", "'lqr'", "nmpc"],
+    ),
+    (
         "non-symmetric weight",
         lambda: _ocp(P=I6 + np.triu(np.ones((6, 6)), 1)),
         InvalidParameterError,
