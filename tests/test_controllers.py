@@ -327,3 +327,28 @@ def test_concurrent_dmpc_uses_a_worker_per_core_beyond_the_callers():
         cmd = ctrl.command(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]))
         assert ("handoff_ms" in cmd.stats.extra) == (ctrl.workers > 0)
     assert DMPC(vehicle, reference).workers == 0
+
+
+def test_assumed_thrusts_fit_a_new_horizon_by_truncating_or_repeating_the_last_stage():
+    from sqpmpc.controllers.distributed import AssumedThrusts
+
+    tau = np.arange(12.0).reshape(4, 3)
+    assumed = AssumedThrusts(tau, tau + 100.0)
+    longer, shorter = assumed.fit(6), assumed.fit(2)
+    np.testing.assert_array_equal(longer.current, np.vstack([tau, tau[-1:], tau[-1:]]))
+    np.testing.assert_array_equal(longer.previous[-1], tau[-1] + 100.0)
+    np.testing.assert_array_equal(shorter.current, tau[:2])
+
+
+def test_a_vehicles_own_weights_are_the_ones_its_controllers_use():
+    from models.falcon.vehicle import P_PAPER, Q_PAPER
+    from sqpmpc.controllers import centralized_ocp
+
+    Q, P = np.diag([2.0, 2, 1, 1, 1, 1]), np.diag([3.0, 3, 1, 1, 1, 1])
+    vehicle = FalconVehicle(Q=Q, P=P, r_weight=0.5)
+    np.testing.assert_array_equal(vehicle.Q, Q)
+    np.testing.assert_array_equal(vehicle.P, P)
+    ocp = centralized_ocp(vehicle, 3)
+    np.testing.assert_array_equal(ocp.stage_weights[-1], P)
+    np.testing.assert_array_equal(ocp.stage_weights[1], Q)
+    assert (FalconVehicle().Q == Q_PAPER).all() and (FalconVehicle().P == P_PAPER).all()

@@ -17,6 +17,7 @@ from sqpmpc.errors import (
     UnknownNameError,
 )
 from sqpmpc.ocp import OCP
+from sqpmpc.qp import make_backend
 from sqpmpc.sqp import SQPSettings, SQPSolver
 
 VEHICLE = FalconVehicle()
@@ -95,6 +96,30 @@ API_CASES = [
             controllers=("lqr",)),
         UnknownNameError,
         ["controller", "'lqr'", "nmpc"],
+    ),
+    (
+        "a thruster matrix of rank 2",
+        lambda: FalconVehicle(B=np.array([[1.0, 1, 0, 0], [1.0, 1, 0, 0], [0, 0, 1.0, 1]])),
+        InvalidParameterError,
+        ["rank 3", "every force needs a thruster"],
+    ),
+    (
+        "a negative OSQP tolerance",
+        lambda: make_backend("osqp", eps_abs=-1e-6),
+        InvalidParameterError,
+        ["eps_abs must be positive", "-1e-06"],
+    ),
+    (
+        "an infinite OSQP tolerance",
+        lambda: make_backend("osqp", eps_rel=np.inf),
+        InvalidParameterError,
+        ["eps_rel must be positive"],
+    ),
+    (
+        "an OSQP setting that does not exist",
+        lambda: make_backend("osqp", eps_abss=1e-6),
+        InvalidParameterError,
+        ["unrecognized OSQP settings ['eps_abss']", "eps_abs"],
     ),
     (
         "non-symmetric weight",
