@@ -273,6 +273,8 @@ def test_rdmpc_defaults_are_algorithm_3s_and_n_never_grows_past_nominal():
 
 
 def test_every_controller_times_its_steps_and_names_its_problems(runs):
+    bsc = run(RunConfig(controller="bsc", steps=30))
+    assert all(0.0 < s.solve_ms < 1e3 for s in bsc.stats)  # ms
     for (controller, _), result in runs.items():
         assert all(0.0 < s.solve_ms < 1e3 for s in result.stats), controller  # ms
         names = {sub.name for s in result.stats[1:] for sub in s.subproblems}

@@ -97,10 +97,11 @@ def test_a_closed_spline_refuses_a_speed_that_is_not_positive(speed):
 @pytest.mark.parametrize("turns", [-2, -1, 0, 1, 2])
 def test_the_heading_reference_takes_the_vehicles_branch_whole_turns_away(trajectory, turns):
     reference = FalconReference(trajectory, FALCON)
-    t = np.array([0.0, 3.7, 11.2])
+    t = np.linspace(0.0, 40.0, 81)  # the eight's heading reaches +-2.68 rad on the way
     base = reference.states(t)
     for k, t_k in enumerate(t):
-        x_now = base[k].copy()
-        x_now[2] += 2 * np.pi * turns + 0.3  # a whole number of turns and a small error
-        aligned = reference.states(np.array([t_k, t_k + 0.1]), x_now)
-        assert aligned[0, 2] - base[k, 2] == pytest.approx(2 * np.pi * turns, abs=1e-12)
+        for error in (-2.5, -1.0, 0.3, 1.0, 2.5):  # any heading error below pi
+            x_now = base[k].copy()
+            x_now[2] += 2 * np.pi * turns + error
+            aligned = reference.states(np.array([t_k, t_k + 0.1]), x_now)
+            assert aligned[0, 2] - base[k, 2] == pytest.approx(2 * np.pi * turns, abs=1e-9)
