@@ -508,10 +508,7 @@ class SQPSolver:
         """The QP's step in the scaled inputs, or None (and QP_FAILED) if it has none."""
         assert self._qp is not None
         t0 = time.perf_counter()
-        u = loop.U.ravel()
-        lbs = (self.ocp.lb.ravel() - u) / self.scale
-        ubs = (self.ocp.ub.ravel() - u) / self.scale
-        h = None if loop.Gs is None else d.g - d.G @ u
+        lbs, ubs, h = self._step_bounds(d, loop.U)
         qp = self._qp.solve(loop.qp_data, loop.grad, lbs, ubs, loop.Gs, h)
         self._phase["qp"] += time.perf_counter() - t0
         loop.qp_iters.append(qp.iterations)
@@ -623,12 +620,17 @@ class SQPSolver:
 
     def _rti_qp(self, p: dict, d: _SolveData, dx0: np.ndarray):
         assert self._qp is not None
-        u = d.U.ravel()
-        lbs = (self.ocp.lb.ravel() - u) / self.scale
-        ubs = (self.ocp.ub.ravel() - u) / self.scale
-        Gs, h = (d.G * self.scale, d.g - d.G @ u) if d.G.shape[0] else (None, None)
+        lbs, ubs, h = self._step_bounds(d, d.U)
+        Gs = d.G * self.scale if d.G.shape[0] else None
         return self._qp.solve(p["model"], p["grad"], lbs, ubs, Gs, h,
                               x0_shift=p["sensitivity"] @ dx0)
+
+    def _step_bounds(self, d: _SolveData, U: np.ndarray):
+        """The QP's bounds at U in the scaled steps, and the rows' ``g - G U`` (None without)."""
+        u = U.ravel()
+        lbs = (self.ocp.lb.ravel() - u) / self.scale
+        ubs = (self.ocp.ub.ravel() - u) / self.scale
+        return lbs, ubs, (d.g - d.G @ u if d.G.shape[0] else None)
 
     def _compiled_phases(self, times0: np.ndarray) -> dict[str, float]:
         assert self._compiled is not None

@@ -54,11 +54,11 @@ class AssumedThrusts:
 
     def fit(self, horizon: int) -> AssumedThrusts:
         """Truncated or extended (repeating the last stage) to N stages."""
-        def fit(tau):
+        def fitted(tau):
             if tau.shape[0] >= horizon:
                 return tau[:horizon].copy()
             return np.vstack([tau, np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)])
-        return AssumedThrusts(fit(self.current), fit(self.previous))
+        return AssumedThrusts(fitted(self.current), fitted(self.previous))
 
 
 @dataclass(frozen=True)
@@ -164,17 +164,13 @@ class DMPC:
         self.safe = SafeCommand(vehicle, law)
         self._problems: dict[int, list[_Subproblem]] = {}
         self._init: dict[int, NMPC] = {}
-        workers = min(len(vehicle.subsystems), os.cpu_count() or 1) - 1
-        self._pool = (ThreadPoolExecutor(workers, thread_name_prefix="sqpmpc-subproblem")
-                      if self.parallel and workers > 0 else None)
-        self._workers = workers
+        #: worker threads beside the caller's with ``parallel=True``: min(3, cores) - 1
+        self.workers = (min(len(vehicle.subsystems), os.cpu_count() or 1) - 1
+                        if self.parallel else 0)
+        self._pool = (ThreadPoolExecutor(self.workers, thread_name_prefix="sqpmpc-subproblem")
+                      if self.workers > 0 else None)
         self.assumed: AssumedThrusts | None = None  #: None until step 1 solves (7)
         self.last_step = StepRecord()
-
-    @property
-    def workers(self) -> int:
-        """Worker threads beside the caller's with ``parallel=True``: min(3, cores) - 1."""
-        return self._workers if self.parallel else 0
 
     def close(self) -> None:
         """Stop the worker threads of ``parallel=True`` (idempotent)."""
@@ -355,7 +351,7 @@ class DMPC:
             while (i := next(claims)) < len(jobs):
                 outcomes[i] = self._solve(jobs[i])
 
-        futures = [self._pool.submit(drain) for _ in range(self._workers)]
+        futures = [self._pool.submit(drain) for _ in range(self.workers)]
         drain()
         for future in futures:
             future.result()  # re-raises a worker's exception here
