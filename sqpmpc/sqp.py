@@ -685,8 +685,8 @@ class SQPSolver:
         """The loop's phases, with the QP's own split of its time."""
         assert self._qp is not None
         phase = self._qp.phase_time
-        return {**self._phase, "qp_update": phase["update"] - qp_phase0.get("update", 0.0),
-                "qp_solve": phase["solve"] - qp_phase0.get("solve", 0.0)}
+        return {**self._phase, "qp_update": phase["update"] - qp_phase0["update"],
+                "qp_solve": phase["solve"] - qp_phase0["solve"]}
 
     def _result(self, status, message, U, X, J, qp_iters, kkt, t_start, y, phases, *,
                 warn: bool = True):

@@ -310,3 +310,23 @@ def test_rti_with_a_general_row_agrees_on_both_paths_and_meets_the_row(formulati
         results.append(solver.feedback(x0 + 0.01).U)
     np.testing.assert_allclose(*results, atol=1e-3)
     assert float(G[0] @ results[1].ravel()) <= g[0] + 1e-3  # one full step meets a linear row
+
+
+@pytest.mark.parametrize("announce", [True, False])
+def test_a_long_first_compilation_is_announced_once_unless_quiet(announce, monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    from sqpmpc import compiled
+
+    ticks = iter(np.arange(0.0, 1e3, 2.0))  # each reading of the clock 2 s after the last
+    monkeypatch.setattr(compiled, "time", SimpleNamespace(perf_counter=lambda: next(ticks)))
+    monkeypatch.setattr(compiled, "_compiled_once", set())  # as in a fresh process
+    monkeypatch.setattr(compiled, "_warned", set())
+    monkeypatch.setitem(compiled.ANNOUNCE, "compilation", announce)
+    capsys.readouterr()
+    for horizon in (5, 6):  # two structures, both "slow" to compile
+        SQPSolver(centralized_ocp(FalconVehicle(), horizon), compiled=True)
+    err = capsys.readouterr().err
+    expected = "sqpmpc: compiled the SQP kernels in 2.0 s (first use; numba caches them"
+    assert err.count(expected) == (1 if announce else 0), err
+

@@ -180,6 +180,16 @@ def test_rdmpc_cap_never_drops_below_one_and_horizon_adapts():
     assert cmd.stats.preclip_excess <= PRECLIP_TOL  # as computed, before SafeCommand's clip
 
 
+def test_rdmpc_by_default_keeps_its_horizon_and_adapts_only_its_iteration_limit():
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = RDMPC(FalconVehicle(), reference, law=Backstepping(reference), horizon=5, i_max=15)
+    for _ in range(5):  # over budget at i_SQP,max = 1: Algorithm 3 as the paper states it
+        ctrl.adapt(1.0)
+    assert ctrl.i_max == 1 and ctrl.current_horizon == 5
+    ctrl.adapt(0.0)
+    assert ctrl.i_max == 1 + ctrl.delta_i2 and ctrl.current_horizon == 5
+
+
 def test_rdmpc_with_a_binding_budget_adapts_and_converges():
     result = run(RunConfig(controller="rdmpc", trajectory="sine", time_budget=2e-4))
     caps = [s.extra["i_sqp_max"] for s in result.stats]
@@ -354,3 +364,46 @@ def test_a_vehicles_own_weights_are_the_ones_its_controllers_use():
     np.testing.assert_array_equal(ocp.stage_weights[-1], P)
     np.testing.assert_array_equal(ocp.stage_weights[1], Q)
     assert (FalconVehicle().Q == Q_PAPER).all() and (FalconVehicle().P == P_PAPER).all()
+
+
+@pytest.mark.parametrize("controller", ["nmpc", "dmpc", "mdmpc", "rdmpc"])
+def test_a_run_config_reaches_every_solver_of_the_controller_it_builds(controller):
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    distributed = {"contraction": "paper"} if controller in ("mdmpc", "rdmpc") else {}
+    budget = ({"time_budget": 0.05, "adapt_horizon": True, "apply_late": True}
+              if controller == "rdmpc" else {})
+    config = RunConfig(controller=controller, horizon=7, backend="clarabel",
+                       formulation="condensed", hessian="exact", **distributed, **budget)
+    ctrl = build_controller(config, FalconVehicle(), reference, Backstepping(reference))
+    solvers = [ctrl.solver] if controller == "nmpc" else [p.solver for p in ctrl.problems(7)]
+    assert [(s.backend.name, s.formulation, s.hessian, s.ocp.horizon) for s in solvers] == (
+        [("clarabel", "condensed", "exact", 7)] * len(solvers))
+    if distributed:
+        assert ctrl.contraction == "paper"
+    if budget:
+        assert (ctrl.t_max, ctrl.adapt_horizon, ctrl.apply_late) == (0.05, True, True)
+
+
+def test_a_summary_gives_each_step_extras_range_and_mean(runs):
+    result = runs["rdmpc", "sine"]
+    summary = summarize(result)
+    for key in ("i_sqp_max", "horizon", "t_proc_ms", "deadline_stops"):
+        values = [s.extra[key] for s in result.stats]
+        assert (summary[f"{key}_min"], summary[f"{key}_max"]) == (min(values), max(values))
+        assert summary[f"{key}_mean"] == pytest.approx(np.mean(values), rel=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "rdmpc"])
+def test_a_runs_record_names_the_inputs_that_applied_to_its_controller(controller):
+    config = RunConfig(controller=controller, steps=2, horizon=6, backend="clarabel",
+                       plant_error=0.1, disturbance_scale=0.5, time_budget=0.04, apply_late=True,
+                       parallel=True, formulation="condensed")
+    meta = run(config).meta
+    mpc = controller != "bsc"
+    assert (meta["controller"], meta["plant_error"], meta["disturbance_scale"]) == (
+        controller, 0.1, 0.5)
+    assert (meta["horizon"], meta["backend"], meta["formulation"]) == (
+        (6, "clarabel", "condensed") if mpc else (None, None, None))
+    assert meta["parallel"] == (True if controller == "dmpc" else None)
+    assert (meta["time_budget"], meta["apply_late"]) == (
+        (0.04, True) if controller == "rdmpc" else (None, None))

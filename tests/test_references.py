@@ -11,7 +11,7 @@ TRAJECTORIES = [
     Sinusoid(),
     Lissajous(),
     Circle(),
-    Circle(radius=1.5, rate=-0.3),
+    Circle(radius=0.8, rate=-0.4),  # under 1 m: any positive radius is a circle
     ClosedSpline([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1]]),
 ]
 T = np.linspace(0.0, 40.0, 801)

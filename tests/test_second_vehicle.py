@@ -50,3 +50,17 @@ def test_a_trajectory_object_is_taken_as_it_is():
 def test_a_bad_vehicle_or_trajectory_says_what_was_expected(what, value, error):
     with pytest.raises(error):
         RunConfig(controller="nmpc", **{what: value})
+
+
+@pytest.mark.parametrize("B, thrust_limit", [(B_BLUEROV2, 40.0),
+                                             (np.array([[1.0, 1, 0.5], [0, 1, 2], [-1, 0, 1]]), 7.0)])
+def test_a_vehicles_force_box_is_the_largest_its_thrusters_reach_at_every_corner(B, thrust_limit):
+    from itertools import product
+
+    from models.falcon import FalconVehicle
+
+    vehicle = FalconVehicle(B=B, thrust_limit=thrust_limit)
+    corners = np.array(list(product((-1.0, 1.0), repeat=3))) * vehicle.force_limit
+    thrusts = corners @ vehicle.B_pinv.T  # the least-norm allocation of each corner
+    # every corner of the box allocates within the limit, and one reaches it: no larger box
+    assert np.abs(thrusts).max() == pytest.approx(thrust_limit, rel=1e-12)

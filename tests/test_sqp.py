@@ -381,3 +381,46 @@ def test_the_python_loop_returns_the_states_of_its_inputs(formulation):
     np.testing.assert_allclose(r.X, ocp.dynamics.rollout(x0, r.U, np.zeros((12, 9))),
                                rtol=1e-12, atol=1e-12)
     assert r.cost == pytest.approx(_falcon_cost(ocp, x0, x_ref, r.U), rel=1e-12)
+
+
+@pytest.mark.parametrize("settings", [TIGHT, SQPSettings(warn=False),
+                                      SQPSettings(max_iter=2, warn=False)],
+                         ids=["tight", "default", "two-iterations"])
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_the_python_loop_linearizes_once_for_each_qp_and_never_after_it_stops(
+        formulation, settings, monkeypatch):
+    ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
+    calls = []
+    linearize = ocp.dynamics.linearize
+
+    def counted(*args):
+        calls.append(1)
+        return linearize(*args)
+
+    monkeypatch.setattr(ocp.dynamics, "linearize", counted)
+    solver = SQPSolver(ocp, settings=settings, formulation=formulation, compiled=False)
+    r = solver.solve(x0, x_ref)
+    # the first linearization feeds the first QP, each accepted step's the next one: a
+    # loop that stops (converged, minimal step, iteration limit) linearizes no more
+    assert r.sqp_iterations > 0 and len(calls) == r.sqp_iterations, (r.status, len(calls))
+
+
+@pytest.mark.parametrize("formulation, compiled", [("condensed", False), ("condensed", True),
+                                                   ("sparse", False), ("sparse", True)])
+def test_a_solve_prints_nothing(formulation, compiled, capfd):
+    ocp, x0, x_ref = falcon_instance("sine", 6, 1.0)
+    capfd.readouterr()
+    r = SQPSolver(ocp, settings=TIGHT, formulation=formulation, compiled=compiled).solve(x0, x_ref)
+    assert r.status.converged
+    out, err = capfd.readouterr()  # OSQP's C library prints its banner unless told not to
+    assert out == "" and err == ""
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("limit", [1, 3])
+def test_an_iteration_limit_says_which_limit_stopped_the_loop(compiled, limit):
+    ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
+    r = SQPSolver(ocp, settings=SQPSettings(max_iter=limit, warn=False),
+                  compiled=compiled).solve(x0, x_ref)
+    assert r.status is SQPStatus.MAX_ITERATIONS and r.sqp_iterations == limit
+    assert r.message == f"stopped at i_SQP,max = {limit}"

@@ -300,3 +300,15 @@ def test_the_papers_disturbance_is_section_5_3s_at_any_scale():
             expected = scale * np.array([20 * np.sin(t), 30 * np.cos(0.5 * t),
                                          20 * np.sin(0.2 * t)])
             np.testing.assert_allclose(w(t), expected, rtol=1e-15, atol=1e-12)
+
+
+def test_a_rows_inputs_are_its_runs_under_their_own_names():
+    from experiments.sweep import SweepRun, execute
+
+    spec = SweepRun("nmpc", "sine", 4, 0.1, 0.5, "clarabel", 3, (0.1, -0.2, 0.05, 0, 0, 0.01), 3)
+    row = execute(spec)
+    assert not row["error"]
+    for name in ("run_id", "controller", "trajectory", "horizon", "plant_error",
+                 "disturbance_scale", "backend", "seed", "steps"):
+        assert row[name] == getattr(spec, name), name
+    assert [row[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r")] == list(spec.offset)

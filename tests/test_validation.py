@@ -6,7 +6,7 @@ import pytest
 from experiments.runs import RunConfig
 from models.falcon import FALCON, Backstepping, FalconDynamics, FalconReference, FalconVehicle
 from models.falcon.parameters import FalconParameters
-from models.trajectories import Sinusoid, trajectory_by_name
+from models.trajectories import Circle, Sinusoid, load_class, trajectory_by_name
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
 from sqpmpc.errors import (
     DimensionError,
@@ -223,6 +223,38 @@ API_CASES = [
         lambda: SQPSettings(max_iter=0),
         InvalidParameterError,
         ["max_iter", "got 0"],
+    ),
+    (
+        "a circle of negative radius",
+        lambda: Circle(radius=-1.0),
+        InvalidParameterError,
+        ["circle radius must be positive (m)", "-1.0"],
+    ),
+    ("a circle of infinite radius", lambda: Circle(radius=np.inf), InvalidParameterError,
+     ["circle radius", "inf"]),
+    (
+        "a run's plant error of -100%: no damping left",
+        lambda: RunConfig(plant_error=-1.0),
+        InvalidParameterError,
+        ["greater than -1 (0.2 for 20%)", "got -1.0"],
+    ),
+    (
+        "a class path that does not load",
+        lambda: load_class("no_such_module:Craft", "vehicle"),
+        InvalidParameterError,
+        ["vehicle 'no_such_module:Craft'", "pass module:Class with the module on the Python path"],
+    ),
+    (
+        "the real-time iteration on the exact Hessian",
+        lambda: SQPSolver(_ocp(), hessian="exact").prepare(np.zeros(6), np.zeros((6, 6))),
+        InvalidParameterError,
+        ["real-time iteration uses the Gauss-Newton", "hessian='exact'"],
+    ),
+    (
+        "rDMPC's initial iteration limit of 0",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
+        InvalidParameterError,
+        ["initial i_SQP,max", "got 0"],
     ),
     (
         "rDMPC budget <= 0",
