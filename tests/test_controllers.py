@@ -407,3 +407,19 @@ def test_a_runs_record_names_the_inputs_that_applied_to_its_controller(controlle
     assert meta["parallel"] == (True if controller == "dmpc" else None)
     assert (meta["time_budget"], meta["apply_late"]) == (
         (0.04, True) if controller == "rdmpc" else (None, None))
+
+
+@pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "mdmpc", "rdmpc"])
+def test_a_steps_solve_time_lies_within_the_call_that_made_it(controller):
+    import time
+
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = build_controller(RunConfig(controller=controller), FalconVehicle(), reference,
+                            Backstepping(reference))
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for k in range(3):
+        start = time.perf_counter()
+        stats = ctrl.command(k * 0.1, x).stats
+        elapsed_ms = (time.perf_counter() - start) * 1e3
+        assert 0.0 < stats.solve_ms <= elapsed_ms
+        assert all(0.0 < sub.solve_ms <= stats.solve_ms for sub in stats.subproblems)

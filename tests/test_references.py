@@ -105,3 +105,17 @@ def test_the_heading_reference_takes_the_vehicles_branch_whole_turns_away(trajec
             x_now[2] += 2 * np.pi * turns + error
             aligned = reference.states(np.array([t_k, t_k + 0.1]), x_now)
             assert aligned[0, 2] - base[k, 2] == pytest.approx(2 * np.pi * turns, abs=1e-9)
+
+
+@pytest.mark.parametrize("traj", TRAJECTORIES[:3], ids=lambda t: t.name)
+def test_the_tabled_reference_on_the_sampling_grid_is_the_computed_one(traj):
+    ref = FalconReference(traj, FALCON, duration=40.0)
+    tabled = ref.augment(np.arange(0, 100) * 0.1)  # builds the table
+    grid = np.arange(0, 900) * 0.1  # grows it
+    tabled = ref.augment(grid)
+    computed = ref.augment(np.append(grid, 0.033))  # one time off the grid: computed
+    assert set(tabled) == set(computed) == {"x_d", "eta_d_dot", "eta_d_ddot", "nu_d_dot"}
+    for name, table in tabled.items():
+        np.testing.assert_allclose(table, computed[name][:-1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ref.forces(grid), ref.forces(np.append(grid, 0.033))[:-1],
+                               rtol=1e-12, atol=1e-9)

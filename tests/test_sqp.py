@@ -293,12 +293,16 @@ def test_result_reports_flops_of_its_own_iterations(compiled):
     assert r.flops["measured"] == pytest.approx(sqp_flops(20, r.qp_iterations, 1e-6)[0])
     # OSQP's own timers (update, solve) inside the engine's wall clock
     assert r.timings["qp_update"] + r.timings["qp_solve"] <= r.timings["total"]
+    assert min(r.timings.values()) >= 0.0
+    t = r.timings
     if compiled:  # one compiled call: only the backend's share is split off
-        assert set(r.timings) == {"qp_update", "qp_solve", "compiled", "total"}
-        assert r.timings["qp_update"] + r.timings["qp_solve"] <= r.timings["compiled"]
-    else:
-        assert set(r.timings) == {"linearize", "condense", "qp", "qp_update", "qp_solve",
-                                  "line_search", "total"}
+        assert set(t) == {"qp_update", "qp_solve", "compiled", "total"}
+        assert t["qp_update"] + t["qp_solve"] <= t["compiled"] <= t["total"]
+    else:  # the phases in sequence inside the total, OSQP's inside the QP phase
+        assert set(t) == {"linearize", "condense", "qp", "qp_update", "qp_solve",
+                          "line_search", "total"}
+        assert t["linearize"] + t["condense"] + t["qp"] + t["line_search"] <= t["total"]
+        assert t["qp_update"] + t["qp_solve"] <= t["qp"]
 
 
 def test_unknown_backend_lists_the_installed_ones():
@@ -424,3 +428,9 @@ def test_an_iteration_limit_says_which_limit_stopped_the_loop(compiled, limit):
                   compiled=compiled).solve(x0, x_ref)
     assert r.status is SQPStatus.MAX_ITERATIONS and r.sqp_iterations == limit
     assert r.message == f"stopped at i_SQP,max = {limit}"
+
+
+def test_an_ocps_stage_weights_are_q_at_each_stage_then_p_at_the_end():
+    Q, P = np.diag([1.0, 2, 3, 4, 5, 6]), 7 * np.eye(6)
+    ocp = OCP(falcon_instance("sine", 3)[0].dynamics, 3, Q, np.eye(4), P, -500.0, 500.0)
+    np.testing.assert_array_equal(ocp.stage_weights, np.stack([Q, Q, Q, P]))

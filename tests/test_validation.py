@@ -1,5 +1,7 @@
 """Every bad input at the boundaries gets a package error: expected, given, fix (issue 7)."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -25,6 +27,11 @@ REFERENCE = FalconReference(trajectory_by_name("sine"), FALCON)
 LAW = Backstepping(REFERENCE)
 DYN = VEHICLE.thrust_dynamics()
 I6, I4 = np.eye(6), np.eye(4)
+
+
+def says(message: str, fragment: str) -> bool:
+    """Whether ``message`` holds ``fragment`` as words, not glued to letters either side."""
+    return re.search(rf"(?<![A-Za-z]){re.escape(fragment)}(?![A-Za-z])", message) is not None
 
 
 def _ocp(**changes):
@@ -273,7 +280,7 @@ def test_bad_input_raises_a_package_error_that_says_how_to_fix_it(what, call, er
     message = str(exc.value)
     assert "\n" not in message, "messages are one line"
     for fragment in fragments:
-        assert fragment in message, f"{fragment!r} missing from {message!r}"
+        assert says(message, fragment), f"{fragment!r} missing from {message!r}"
 
 
 @pytest.mark.parametrize("controller", _controllers(), ids=lambda c: c.name)
@@ -287,5 +294,6 @@ def test_bad_input_raises_a_package_error_that_says_how_to_fix_it(what, call, er
     ],
 )
 def test_every_controller_rejects_a_bad_measurement(controller, t, x, error, fragment):
-    with pytest.raises(error, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(error) as exc:
         controller.command(t, x)
+    assert says(str(exc.value), fragment), str(exc.value)
