@@ -40,10 +40,40 @@ def test_native_interior_point_and_active_set_backends_match_native_osqp(name, k
     assert make_backend(f"qpsolvers:{name}").name == name  # the qpsolvers path stays
 
 
-def test_clarabel_is_set_up_once_and_updated():
+def test_clarabel_is_set_up_once_per_structure_and_updated():
     backend = ClarabelBackend()
     _first_thrusts(backend, steps=5)
     assert backend.setups == 1
+    for n in (2, 3, 3):  # a new size sets up again, the same size updates
+        x = backend.solve(np.eye(n), -np.ones(n), np.zeros(n), np.full(n, 0.5), None, None).x
+        np.testing.assert_allclose(x, 0.5, atol=1e-6)
+    assert backend.setups == 3
+
+
+@pytest.mark.parametrize("name", available_backends())
+def test_a_backends_phase_times_start_at_zero_and_only_grow(name):
+    backend = make_backend(name)
+    assert backend.phase_time == {"update": 0.0, "solve": 0.0}
+    before = dict(backend.phase_time)
+    for _ in range(2):
+        backend.solve(np.eye(2), np.array([1.0, -1.0]), -np.ones(2), np.ones(2), None, None)
+        assert all(backend.phase_time[k] >= before[k] for k in before), backend.phase_time
+        assert backend.phase_time["solve"] > before["solve"]
+        before = dict(backend.phase_time)
+
+
+@pytest.mark.parametrize("name", [n for n in available_backends() if n.startswith("qpsolvers:")])
+def test_a_qpsolvers_backends_message_names_the_solver_and_the_outcome(name):
+    backend = make_backend(name)
+    solved = backend.solve(np.eye(2), np.array([1.0, -1.0]), -np.ones(2), np.ones(2), None, None)
+    assert solved.status is QPStatus.SOLVED and solved.message == f"{backend.solver}: solved"
+    unbounded = backend.solve(np.zeros((2, 2)), np.array([-1.0, 0.0]), np.array([-np.inf, -1.0]),
+                              np.array([np.inf, 1.0]), None, None)
+    # DAQP answers with the stand-in for an infinite bound; the others find no solution
+    expected = ("unbounded (a variable reached +-1e+20)" if backend.solver == "daqp"
+                else "no solution found")
+    assert unbounded.status is QPStatus.FAILED
+    assert unbounded.message == f"{backend.solver}: {expected}"
 
 
 @pytest.mark.parametrize("name", available_backends())

@@ -217,6 +217,24 @@ def test_a_failed_dmpc_step_keeps_its_shifted_assumed_thrusts():
     np.testing.assert_array_equal(ctrl.assumed.current, shift(assumed))
 
 
+@pytest.mark.parametrize("kind", [DMPC, MDMPC])
+def test_forces_beyond_the_thrusters_reach_apply_the_shifted_plan_while_it_is_valid(kind):
+    """A force box wider than the thrusters give (a user's force_limit): the plan's
+    allocation exceeds the thrust limit, and the shifted assumed thrusts are applied."""
+    vehicle = FalconVehicle(force_limit=900.0)  # N, N m; the thrusters give 318 at every corner
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = kind(vehicle, reference, horizon=5, law=Backstepping(reference))
+    on_reference = reference.states(np.array([0.0]), np.zeros(6))[0]
+    assert ctrl.command(0.0, on_reference).stats.status == "ok"  # small forces
+    assumed = ctrl.assumed.current.copy()
+    far = np.array([-6.0, 4.0, 0.0, 0.0, 0.0, 0.0])  # m, rad, m/s, rad/s
+    cmd = ctrl.command(0.1, far)
+    assert cmd.stats.status == "fallback:thrust_limit"
+    assert cmd.stats.preclip_excess > 0  # the computed command was beyond the limit
+    np.testing.assert_allclose(cmd.thrusts, vehicle.allocate(assumed[0]), atol=1e-12)
+    np.testing.assert_array_equal(ctrl.assumed.current, shift(assumed))
+
+
 def test_an_rti_step_whose_qp_fails_applies_the_shifted_plan():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
@@ -233,6 +251,21 @@ def test_an_rti_step_whose_qp_fails_applies_the_shifted_plan():
     backend.every = 1
     cmd = ctrl.command(0.1, x)
     assert cmd.stats.status == "fallback:qp_failed"
+    np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
+
+
+def test_an_rti_step_whose_backend_raises_applies_the_shifted_plan_and_says_why():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    backend = FaultyBackend("raise", every=10**9)
+    ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), backend=backend,
+                rti=True)
+    x = np.array([0.5, 0, 0, 0, 0, 0.0])
+    assert ctrl.command(0.0, x).stats.status == "ok"
+    plan = ctrl.warm_start(0.1)
+    backend.every = 1  # every QP raises from now on
+    cmd = ctrl.command(0.1, x)
+    assert cmd.stats.status == "fallback:backend_error"
     np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
 
 

@@ -92,6 +92,9 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_sweep_goes_on(tmp_path
     failed = [r for r in rows if r["error"]]
     assert len(rows) == 2 and len(failed) == 1
     assert failed[0]["backend"] == "no-such-solver" and "UnknownNameError" in failed[0]["error"]
+    assert failed[0]["traceback"].startswith("Traceback (most recent call last)")
+    assert "UnknownNameError" in failed[0]["traceback"]
+    assert not any(r.get("traceback") for r in rows if not r["error"])
     ok = next(r for r in rows if not r["error"])
     assert np.isfinite(ok["position_rmse"])
     assert (tmp_path / "results.csv").exists() and (tmp_path / "region_of_attraction.png").exists()

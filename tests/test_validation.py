@@ -166,6 +166,30 @@ API_CASES = [
         ["x_ref", "nan", "finite values"],
     ),
     (
+        "NaN in a long reference: the array summarized",
+        lambda: SQPSolver(_ocp(horizon=60)).solve(np.zeros(6), np.full((61, 6), np.nan)),
+        NonFiniteError,
+        ["x_ref", "...", "finite values"],
+    ),
+    (
+        "x0 of the wrong shape, named",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(7), np.zeros((6, 6))),
+        DimensionError,
+        ["x0", "(7,)"],
+    ),
+    (
+        "parameters of the wrong shape, named",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), params=np.zeros((5, 2))),
+        DimensionError,
+        ["params", "(5, 2)"],
+    ),
+    (
+        "G without g, to an OCP built without rows",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), G=np.ones((1, 20))),
+        DimensionError,
+        ["n_general = 0", "build it with n_general > 0"],
+    ),
+    (
         "NaN in the parameters",
         lambda: FalconParameters(m=float("nan")),
         InvalidParameterError,
@@ -278,7 +302,7 @@ def test_bad_input_raises_a_package_error_that_says_how_to_fix_it(what, call, er
         call()
     assert isinstance(exc.value, SQPMPCError) and isinstance(exc.value, ValueError)
     message = str(exc.value)
-    assert "\n" not in message, "messages are one line"
+    assert "\n" not in message and len(message) <= 300, "messages are one short line"
     for fragment in fragments:
         assert says(message, fragment), f"{fragment!r} missing from {message!r}"
 
