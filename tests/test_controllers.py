@@ -387,7 +387,11 @@ def test_a_run_config_reaches_every_solver_of_the_controller_it_builds(controlle
 def test_a_summary_gives_each_step_extras_range_and_mean(runs):
     result = runs["rdmpc", "sine"]
     summary = summarize(result)
-    for key in ("i_sqp_max", "horizon", "t_proc_ms", "deadline_stops"):
+    keys = {"i_sqp_max", "horizon", "t_proc_ms", "t_max_ms", "deadline_stops", "parallel_ms",
+            "sequential_ms"}
+    assert all(set(s.extra) == keys for s in result.stats)  # Algorithm 3 and the two timings
+    assert {s.extra["t_max_ms"] for s in result.stats} == {100.0}  # the paper's 0.1 s
+    for key in keys:
         values = [s.extra[key] for s in result.stats]
         assert (summary[f"{key}_min"], summary[f"{key}_max"]) == (min(values), max(values))
         assert summary[f"{key}_mean"] == pytest.approx(np.mean(values), rel=1e-12)

@@ -315,3 +315,13 @@ def test_a_rows_inputs_are_its_runs_under_their_own_names():
                  "disturbance_scale", "backend", "seed", "steps"):
         assert row[name] == getattr(spec, name), name
     assert [row[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r")] == list(spec.offset)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")  # the error norms: inf, rightly
+def test_a_run_whose_plant_state_overflows_is_a_row_marked_interrupted():
+    from experiments.sweep import SweepRun, execute
+
+    # a disturbance of 1e300 N drives the plant's state to inf within a step or two
+    spec = SweepRun("bsc", "sine", 0, 0.0, 1e300, "", 0, (0.0,) * 6, 20)
+    row = execute(spec)
+    assert not row["error"] and row["interrupted"] and not row["converged"]
