@@ -165,7 +165,8 @@ def summarize(result: SimulationResult) -> dict:
     last = result.final_error(FINAL_WINDOW)
     ms = result.solve_ms if result.solve_ms.size else np.zeros(1)
     counts = Counter(result.status)
-    fallbacks = {s.split(":", 1)[1]: n for s, n in counts.items() if s.startswith("fallback:")}
+    fallbacks = {s.removeprefix("fallback:"): n for s, n in counts.items()
+                 if s.startswith("fallback:")}
     preclip = result.preclip_excess
     summary = {
         **result.meta,

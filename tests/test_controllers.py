@@ -427,3 +427,14 @@ def test_a_steps_solve_time_lies_within_the_call_that_made_it(controller):
         elapsed_ms = (time.perf_counter() - start) * 1e3
         assert 0.0 < stats.solve_ms <= elapsed_ms
         assert all(0.0 < sub.solve_ms <= stats.solve_ms for sub in stats.subproblems)
+
+
+def test_the_backstepping_law_saturates_by_design_and_records_its_excess():
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    vehicle = FalconVehicle()
+    bsc = build_controller(RunConfig(controller="bsc"), vehicle, reference,
+                           Backstepping(reference))
+    cmd = bsc.command(0.0, np.array([0.0, 0.0, 0.0, 3.0, 0.0, 0.0]))  # 3 m/s surge: beyond
+    assert cmd.stats.status == "ok"  # clipping is BSC's design, not a fallback
+    assert cmd.stats.preclip_excess > 100.0  # N
+    assert np.abs(cmd.thrusts).max() == vehicle.thrust_limit

@@ -134,3 +134,14 @@ def test_embedded_subsystem_jacobians_match_rollout_differences(x, U):
 def test_continuous_dynamics_at_rest_is_thrust_over_inertia():
     xdot = continuous(np.zeros(6), np.array([283.6, 593.2, 29.0]))
     np.testing.assert_allclose(xdot, [0, 0, 0, 1, 1, 1])
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_the_default_model_is_the_whole_vehicle_driven_by_generalized_forces(method):
+    dyn = FalconDynamics(FALCON, 0.1, method=method)
+    assert (dyn.nx, dyn.nu) == (6, 3)
+    rng = np.random.default_rng(3)
+    x0, U = rng.uniform(-1, 1, 6), rng.uniform(-200, 200, (4, 3))  # m, rad, m/s; N, N m
+    X = dyn.rollout(x0, U, np.zeros((4, 9)))
+    for k in range(4):
+        np.testing.assert_allclose(X[k + 1], step(X[k], U[k], FALCON, 0.1, method), rtol=1e-14)
