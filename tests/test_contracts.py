@@ -225,3 +225,62 @@ def test_a_reference_input_enters_the_cost_of_a_checked_solve():
             cost(result.X, result.U, x_ref, u_ref, ocp.stage_weights, ocp.R), rel=1e-12)
         assert result.cost != pytest.approx(
             cost(result.X, result.U, x_ref, np.zeros_like(u_ref), ocp.stage_weights, ocp.R))
+
+
+def _scripted_run(forces, x0=(1.0, 0.0), progress=None):
+    """A unit mass under a scripted force sequence, its reference the origin (no solver)."""
+    from sqpmpc.controllers.base import Command, StepStats
+    from sqpmpc.simulation import simulate
+    from sqpmpc.vehicle import Channels
+
+    channels = Channels(states=("p", "v"), forces=("F",), thrusters=("one",), position=(0,),
+                        pose=(0,))
+
+    class Script:
+        name, horizon = "script", None
+
+        def reset(self):
+            self.k = 0
+
+        def command(self, t, x):
+            force = forces[self.k]
+            self.k += 1
+            return Command(np.array([force]), np.array([force]),
+                           StepStats(status="ok", solve_ms=0.5))
+
+    class Origin:
+        name = "origin"
+
+        def states(self, t, x_now=None):
+            return np.zeros((np.size(t), 2))
+
+    def plant(x, tau):  # Euler at 0.1 s
+        return x + 0.1 * np.array([x[1], tau[0]])
+
+    return simulate(plant, Script(), Origin(), list(x0), len(forces), 0.1, channels=channels,
+                    progress=progress)
+
+
+def test_a_runs_error_and_chatter_are_the_means_over_their_windows():
+    forces = [0.0, 2.0, -1.0, 3.0, 3.0, -2.0, 0.5, 0.0, 1.0, -1.0]  # N
+    ticks = []
+    result = _scripted_run(forces, progress=ticks.append)
+    assert result.steps == 10 and sum(ticks) == 10  # progress: one tick a step
+    p = result.x[:, 0]
+    np.testing.assert_allclose(result.tau[:, 0], forces)
+    t = 0.1 * np.arange(11)
+    for window in (0.0, 0.25, 0.3, 1.0):  # s; the last sample at 1.0 s
+        assert result.final_error(window) == pytest.approx(
+            np.abs(p[t >= 1.0 - window - 1e-12]).mean(), rel=1e-12)
+    for after in (0.0, 0.35, 0.6):  # s: the steps from t >= after on
+        tail = np.array(forces)[t[:-1] >= after]
+        assert result.chatter(after)[0] == pytest.approx(np.abs(np.diff(tail)).mean())
+    assert result.chatter(0.9)[0] == 0.0  # one step left: no change to measure
+
+
+def test_a_run_that_blows_up_stops_there_with_infinite_error():
+    ticks = []
+    result = _scripted_run([1.0, np.inf, 0.0, 0.0], progress=ticks.append)
+    assert result.stop_reason == "non_finite_state" and result.interrupted
+    assert result.steps == 2 and sum(ticks) == 2 and result.x.shape == (3, 2)
+    assert result.final_error(1.0) == np.inf
