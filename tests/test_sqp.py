@@ -434,3 +434,20 @@ def test_an_ocps_stage_weights_are_q_at_each_stage_then_p_at_the_end():
     Q, P = np.diag([1.0, 2, 3, 4, 5, 6]), 7 * np.eye(6)
     ocp = OCP(falcon_instance("sine", 3)[0].dynamics, 3, Q, np.eye(4), P, -500.0, 500.0)
     np.testing.assert_array_equal(ocp.stage_weights, np.stack([Q, Q, Q, P]))
+
+
+def test_an_ocps_bounds_in_any_form_are_stored_per_stage_and_bind_the_solve():
+    dyn = falcon_instance("sine", 4)[0].dynamics
+    per_input, per_stage = np.array([-100.0, -200, -300, -400]), np.full((4, 4), 500.0)
+    per_stage[2] = 50.0  # stage 2's thrusts at most 50 N
+    Q = np.diag([1e4, 1e4, 1e4, 1, 1, 1])  # position errors dominate the thrusts' cost
+    ocp = OCP(dyn, 4, Q, 1e-6 * np.eye(4), Q, per_input, per_stage)
+    assert (ocp.nx, ocp.nu, ocp.n_decision) == (6, 4, 16)
+    np.testing.assert_array_equal(ocp.lb, np.tile(per_input, (4, 1)))
+    np.testing.assert_array_equal(ocp.ub, per_stage)
+    np.testing.assert_array_equal(OCP(dyn, 4, np.eye(6), np.eye(4), np.eye(6), -7.0, 7.0).lb,
+                                  np.full((4, 4), -7.0))
+    x0, x_ref = np.zeros(6), np.tile([5.0, 0, 0, 0, 0, 0], (5, 1))  # 5 m ahead: full surge
+    r = SQPSolver(ocp, settings=TIGHT).solve(x0, x_ref)
+    assert np.all(r.U >= ocp.lb - 1e-6) and np.all(r.U <= ocp.ub + 1e-6)
+    assert r.U[2].max() == pytest.approx(50.0, abs=1e-3)  # the stage bound binds
