@@ -366,18 +366,22 @@ def test_a_vehicles_own_weights_are_the_ones_its_controllers_use():
     assert (FalconVehicle().Q == Q_PAPER).all() and (FalconVehicle().P == P_PAPER).all()
 
 
+@pytest.mark.parametrize("backend, formulation, hessian", [("clarabel", "condensed", "exact"),
+                                                           ("osqp", "sparse", "gauss-newton")])
 @pytest.mark.parametrize("controller", ["nmpc", "dmpc", "mdmpc", "rdmpc"])
-def test_a_run_config_reaches_every_solver_of_the_controller_it_builds(controller):
+def test_a_run_config_reaches_every_solver_of_the_controller_it_builds(controller, backend,
+                                                                       formulation, hessian):
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     distributed = {"contraction": "paper"} if controller in ("mdmpc", "rdmpc") else {}
     budget = ({"time_budget": 0.05, "adapt_horizon": True, "apply_late": True}
               if controller == "rdmpc" else {})
-    config = RunConfig(controller=controller, horizon=7, backend="clarabel",
-                       formulation="condensed", hessian="exact", **distributed, **budget)
+    # N = 7: "auto" would pick the condensed QP, so "sparse" must have come from the config
+    config = RunConfig(controller=controller, horizon=7, backend=backend,
+                       formulation=formulation, hessian=hessian, **distributed, **budget)
     ctrl = build_controller(config, FalconVehicle(), reference, Backstepping(reference))
     solvers = [ctrl.solver] if controller == "nmpc" else [p.solver for p in ctrl.problems(7)]
     assert [(s.backend.name, s.formulation, s.hessian, s.ocp.horizon) for s in solvers] == (
-        [("clarabel", "condensed", "exact", 7)] * len(solvers))
+        [(backend, formulation, hessian, 7)] * len(solvers))
     if distributed:
         assert ctrl.contraction == "paper"
     if budget:
@@ -404,8 +408,8 @@ def test_a_runs_record_names_the_inputs_that_applied_to_its_controller(controlle
                        parallel=True, formulation="condensed")
     meta = run(config).meta
     mpc = controller != "bsc"
-    assert (meta["controller"], meta["plant_error"], meta["disturbance_scale"]) == (
-        controller, 0.1, 0.5)
+    assert (meta["controller"], meta["plant_error"], meta["disturbance_scale"], meta["dt"]) == (
+        controller, 0.1, 0.5, 0.1)
     assert (meta["horizon"], meta["backend"], meta["formulation"]) == (
         (6, "clarabel", "condensed") if mpc else (None, None, None))
     assert meta["parallel"] == (True if controller == "dmpc" else None)

@@ -282,6 +282,12 @@ API_CASES = [
         ["real-time iteration uses the Gauss-Newton", "hessian='exact'"],
     ),
     (
+        "NMPC's real-time iteration on the exact Hessian",
+        lambda: NMPC(VEHICLE, REFERENCE, hessian="exact", rti=True),
+        InvalidParameterError,
+        ["real-time iteration uses the Gauss-Newton Hessian", "hessian='exact'"],
+    ),
+    (
         "rDMPC's initial iteration limit of 0",
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
         InvalidParameterError,
