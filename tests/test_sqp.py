@@ -451,3 +451,13 @@ def test_an_ocps_bounds_in_any_form_are_stored_per_stage_and_bind_the_solve():
     r = SQPSolver(ocp, settings=TIGHT).solve(x0, x_ref)
     assert np.all(r.U >= ocp.lb - 1e-6) and np.all(r.U <= ocp.ub + 1e-6)
     assert r.U[2].max() == pytest.approx(50.0, abs=1e-3)  # the stage bound binds
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_model_that_overflows_at_the_initial_guess_is_a_named_numerical_error(compiled):
+    ocp, _, x_ref = falcon_instance("sine", 5, 0.0)
+    x0 = np.array([0.0, 0.0, 0.0, 1e200, 1e200, 0.0])  # finite, but u|u| overflows (m/s)
+    with np.errstate(all="ignore"):
+        r = SQPSolver(ocp, settings=TIGHT, compiled=compiled).solve(x0, x_ref)
+    assert r.status is SQPStatus.NUMERICAL_ERROR and r.sqp_iterations == 0
+    assert r.message == "NaN or inf in the model at the initial guess"
