@@ -39,6 +39,7 @@ def _localhost_sockets() -> bool:
 
 
 @pytest.mark.skipif(not _localhost_sockets(), reason="a LocalCluster needs localhost sockets")
+@pytest.mark.timeout(180)  # a cluster that never answers is a failure, not a hang
 def test_process_pool_and_local_dask_cluster_give_identical_rows(tmp_path):
     pytest.importorskip("distributed")
     pool = sweep(SMALL, tmp_path / "pool", workers=2, plots=False)
@@ -130,6 +131,7 @@ def test_cli_example_gives_one_row_per_run(tmp_path, capsys):
     assert json.loads((out / "design.json").read_text())["seeds"] == 3
 
 
+@pytest.mark.timeout(180)
 def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
     monkeypatch.setattr("experiments.sweep.CONNECT_TIMEOUT", "1s")
