@@ -442,3 +442,18 @@ def test_the_backstepping_law_saturates_by_design_and_records_its_excess():
     assert cmd.stats.status == "ok"  # clipping is BSC's design, not a fallback
     assert cmd.stats.preclip_excess > 100.0  # N
     assert np.abs(cmd.thrusts).max() == vehicle.thrust_limit
+
+
+def test_a_distributed_steps_counts_are_its_subproblems_sums_and_its_times_their_max_and_sum(
+        runs):
+    for controller in ("dmpc", "mdmpc", "rdmpc"):
+        for s in runs[controller, "eight"].stats:
+            subs = s.subproblems
+            assert [sub.name for sub in subs] == ["surge", "sway", "yaw"]
+            assert (s.sqp_iter, s.qp_iter) == (sum(sub.sqp_iter for sub in subs),
+                                               sum(sub.qp_iter for sub in subs))
+            assert s.flops_measured == pytest.approx(sum(sub.flops_measured for sub in subs))
+            assert s.flops_a_priori == pytest.approx(sum(sub.flops_a_priori for sub in subs))
+            assert s.extra["parallel_ms"] == max(sub.solve_ms for sub in subs)
+            assert s.extra["sequential_ms"] == pytest.approx(sum(sub.solve_ms for sub in subs))
+            assert "handoff_ms" not in s.extra  # only with worker threads
