@@ -119,3 +119,13 @@ def test_the_tabled_reference_on_the_sampling_grid_is_the_computed_one(traj):
         np.testing.assert_allclose(table, computed[name][:-1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ref.forces(grid), ref.forces(np.append(grid, 0.033))[:-1],
                                rtol=1e-12, atol=1e-9)
+
+
+def test_the_named_spline_is_a_smooth_closed_loop_the_reference_accepts():
+    from models.trajectories import trajectory_by_name
+
+    spline = trajectory_by_name("spline")
+    assert isinstance(spline, ClosedSpline)
+    D = spline.derivatives(np.array([0.0, spline.period]))
+    np.testing.assert_allclose(D[:, 0], D[:, 1], atol=1e-9)  # it closes, smoothly
+    FalconReference(spline, FALCON, duration=2 * spline.period)  # Assumption 1 holds

@@ -461,3 +461,35 @@ def test_a_model_that_overflows_at_the_initial_guess_is_a_named_numerical_error(
         r = SQPSolver(ocp, settings=TIGHT, compiled=compiled).solve(x0, x_ref)
     assert r.status is SQPStatus.NUMERICAL_ERROR and r.sqp_iterations == 0
     assert r.message == "NaN or inf in the model at the initial guess"
+
+
+def test_an_ocp_keeps_its_counts_as_integers_whatever_number_type_they_came_in():
+    dyn = falcon_instance("sine", 4)[0].dynamics
+    ocp = OCP(dyn, np.int64(4), np.eye(6), np.eye(4), np.eye(6), -500.0, 500.0,
+              n_general=np.int64(1))
+    assert (ocp.horizon, ocp.n_general) == (4, 1)
+    assert type(ocp.horizon) is int and type(ocp.n_general) is int
+    x0, x_ref = np.zeros(6), np.zeros((5, 6))
+    r = SQPSolver(ocp, settings=TIGHT).solve(x0, x_ref, G=np.ones((1, 16)), g=np.array([1.0]))
+    assert r.status.converged
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_cut_step_that_no_longer_lowers_the_cost_says_so(compiled):
+    ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
+    r = SQPSolver(ocp, settings=TIGHT, compiled=compiled).solve(x0, x_ref)
+    # this instance ends on a cut step (alpha < 1) within rounding of the last cost
+    assert r.status is SQPStatus.MINIMAL_STEP
+    assert r.message.endswith(f"after {r.sqp_iterations} QPs, no further decrease"), r.message
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_tracked_phases_are_the_sums_of_the_solves_timings_from_zero(compiled):
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    solver = SQPSolver(ocp, settings=TIGHT, compiled=compiled)
+    solver.solve(x0, x_ref)  # before tracking: not counted
+    totals = solver.track_phases()
+    results = [solver.solve(x0, x_ref), solver.solve(x0 + 0.01, x_ref)]
+    assert set(totals) == set(results[0].timings)
+    for key, seconds in totals.items():
+        assert seconds == pytest.approx(sum(r.timings[key] for r in results), rel=1e-12)

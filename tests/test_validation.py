@@ -288,6 +288,26 @@ API_CASES = [
         ["real-time iteration uses the Gauss-Newton Hessian", "hessian='exact'"],
     ),
     (
+        "a model's input map without three rows",
+        lambda: FalconDynamics(FALCON, input_map=np.ones((2, 3))),
+        InvalidParameterError,
+        ["input_map must have shape (3, nu)", "got (2, 3)"],
+    ),
+    ("an OSQP rho of 0", lambda: make_backend("osqp", rho=0.0), InvalidParameterError,
+     ["OSQP rho must be positive", "got 0.0"]),
+    (
+        "a run's plant error of -150%",
+        lambda: RunConfig(plant_error=-1.5),
+        InvalidParameterError,
+        ["greater than -1", "got -1.5"],
+    ),
+    (
+        "an unknown disturbance",
+        lambda: RunConfig(disturbance="storm"),
+        UnknownNameError,
+        ["disturbance", "'storm'", "none, paper"],
+    ),
+    (
         "rDMPC's initial iteration limit of 0",
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
         InvalidParameterError,

@@ -84,7 +84,7 @@ class FalconVehicle:
         self.r_weight = positive_float(r_weight, "r_weight")
         self._theta = parameters.as_array()
         self._method = METHODS[method]
-        self._full = FalconDynamics(parameters, dt, np.eye(3), method=method)
+        self._full = FalconDynamics(parameters, dt, method=method)  # tau = u
         #: the columns of trajectory.csv: position and heading, body velocities, (5)'s thrusts
         self.channels = Channels(
             states=("x", "y", "psi", "u", "v", "r"), forces=("Fu", "Fv", "Fr"),
