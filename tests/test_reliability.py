@@ -235,10 +235,13 @@ def test_forces_beyond_the_thrusters_reach_apply_the_shifted_plan_while_it_is_va
     np.testing.assert_array_equal(ctrl.assumed.current, shift(assumed))
 
 
-def test_an_rti_step_whose_qp_fails_applies_the_shifted_plan():
+@pytest.mark.parametrize("fault, status", [("fail", "fallback:qp_failed"),
+                                           ("raise", "fallback:backend_error")])
+def test_an_rti_step_whose_qp_fails_or_raises_applies_the_shifted_plan_and_says_why(fault,
+                                                                                     status):
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    backend = FaultyBackend("fail", every=10**9)
+    backend = FaultyBackend(fault, every=10**9)
     ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), backend=backend,
                 rti=True)
     x = np.array([0.5, 0, 0, 0, 0, 0.0])
@@ -248,24 +251,9 @@ def test_an_rti_step_whose_qp_fails_applies_the_shifted_plan():
     assert first.stats.extra["feedback_ms"] == pytest.approx(first.stats.subproblems[0].solve_ms)
     assert first.stats.extra["feedback_ms"] <= first.stats.solve_ms
     plan = ctrl.warm_start(0.1)  # the shifted solution of step 0
-    backend.every = 1
+    backend.every = 1  # every QP fails (or raises) from now on
     cmd = ctrl.command(0.1, x)
-    assert cmd.stats.status == "fallback:qp_failed"
-    np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
-
-
-def test_an_rti_step_whose_backend_raises_applies_the_shifted_plan_and_says_why():
-    vehicle = FalconVehicle()
-    reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    backend = FaultyBackend("raise", every=10**9)
-    ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), backend=backend,
-                rti=True)
-    x = np.array([0.5, 0, 0, 0, 0, 0.0])
-    assert ctrl.command(0.0, x).stats.status == "ok"
-    plan = ctrl.warm_start(0.1)
-    backend.every = 1  # every QP raises from now on
-    cmd = ctrl.command(0.1, x)
-    assert cmd.stats.status == "fallback:backend_error"
+    assert cmd.stats.status == status
     np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
 
 

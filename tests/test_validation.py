@@ -151,7 +151,7 @@ API_CASES = [
         "x0 of the wrong shape",
         lambda: SQPSolver(_ocp()).solve(np.zeros(5), np.zeros((6, 6))),
         DimensionError,
-        ["(6,)", "(5,)"],
+        ["x0 must have shape (6,)", "(5,)"],
     ),
     (
         "U0 of the wrong shape",
@@ -170,12 +170,6 @@ API_CASES = [
         lambda: SQPSolver(_ocp(horizon=60)).solve(np.zeros(6), np.full((61, 6), np.nan)),
         NonFiniteError,
         ["x_ref", "...", "finite values"],
-    ),
-    (
-        "x0 of the wrong shape, named",
-        lambda: SQPSolver(_ocp()).solve(np.zeros(7), np.zeros((6, 6))),
-        DimensionError,
-        ["x0", "(7,)"],
     ),
     (
         "parameters of the wrong shape, named",
