@@ -388,8 +388,10 @@ def test_a_run_config_reaches_every_solver_of_the_controller_it_builds(controlle
         assert (ctrl.t_max, ctrl.adapt_horizon, ctrl.apply_late) == (0.05, True, True)
 
 
-def test_a_summary_gives_each_step_extras_range_and_mean(runs):
-    result = runs["rdmpc", "sine"]
+def test_a_summary_gives_each_step_extras_range_and_mean():
+    # a run of its own, not the module's fixture: mutmut picks a mutant's tests by the
+    # functions each test calls, and a fixture's calls count for its first test only
+    result = run(RunConfig(controller="rdmpc", trajectory="sine", steps=30))
     summary = summarize(result)
     keys = {"i_sqp_max", "horizon", "t_proc_ms", "t_max_ms", "deadline_stops", "parallel_ms",
             "sequential_ms"}
@@ -444,16 +446,18 @@ def test_the_backstepping_law_saturates_by_design_and_records_its_excess():
     assert np.abs(cmd.thrusts).max() == vehicle.thrust_limit
 
 
-def test_a_distributed_steps_counts_are_its_subproblems_sums_and_its_times_their_max_and_sum(
-        runs):
-    for controller in ("dmpc", "mdmpc", "rdmpc"):
-        for s in runs[controller, "eight"].stats:
-            subs = s.subproblems
-            assert [sub.name for sub in subs] == ["surge", "sway", "yaw"]
-            assert (s.sqp_iter, s.qp_iter) == (sum(sub.sqp_iter for sub in subs),
-                                               sum(sub.qp_iter for sub in subs))
-            assert s.flops_measured == pytest.approx(sum(sub.flops_measured for sub in subs))
-            assert s.flops_a_priori == pytest.approx(sum(sub.flops_a_priori for sub in subs))
+@pytest.mark.parametrize("controller", ["nmpc", "dmpc", "mdmpc", "rdmpc"])
+def test_a_steps_counts_are_its_subproblems_sums_and_its_times_their_max_and_sum(controller):
+    result = run(RunConfig(controller=controller, trajectory="eight", steps=20))
+    names = ["centralized"] if controller == "nmpc" else ["surge", "sway", "yaw"]
+    for s in result.stats:
+        subs = s.subproblems
+        assert [sub.name for sub in subs] == names
+        assert (s.sqp_iter, s.qp_iter) == (sum(sub.sqp_iter for sub in subs),
+                                           sum(sub.qp_iter for sub in subs))
+        assert s.flops_measured == pytest.approx(sum(sub.flops_measured for sub in subs))
+        assert s.flops_a_priori == pytest.approx(sum(sub.flops_a_priori for sub in subs))
+        if controller != "nmpc":
             assert s.extra["parallel_ms"] == max(sub.solve_ms for sub in subs)
             assert s.extra["sequential_ms"] == pytest.approx(sum(sub.solve_ms for sub in subs))
             assert "handoff_ms" not in s.extra  # only with worker threads

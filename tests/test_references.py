@@ -129,3 +129,10 @@ def test_the_named_spline_is_a_smooth_closed_loop_the_reference_accepts():
     D = spline.derivatives(np.array([0.0, spline.period]))
     np.testing.assert_allclose(D[:, 0], D[:, 1], atol=1e-9)  # it closes, smoothly
     FalconReference(spline, FALCON, duration=2 * spline.period)  # Assumption 1 holds
+
+
+@pytest.mark.parametrize("radius, rate", [(0.5, 0.4), (3.0, -0.1)])
+def test_a_circle_of_any_positive_radius_keeps_its_radius_and_speed(radius, rate):
+    p, v = Circle(radius=radius, rate=rate).derivatives(np.linspace(0.0, 30.0, 7))[:2]
+    np.testing.assert_allclose(np.linalg.norm(p - Circle(radius=radius).center, axis=1), radius)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), radius * abs(rate))

@@ -330,3 +330,15 @@ def test_fuzzed_closed_loops_ten_thousand_steps(tmp_path):
     """
     rows = _fuzz(tmp_path, 2, (3, 5, 10), (0.0, 0.25, 0.5), (0.0, 1.0, 3.0), 40)
     assert sum(r["steps"] for r in rows) >= 10_000
+
+
+def test_a_backstepping_law_that_turns_nan_gives_zero_thrust_and_says_why():
+    class NaNLaw:
+        def law(self, t, x):
+            return np.full(3, np.nan)
+
+    from sqpmpc.controllers import BacksteppingController
+
+    cmd = BacksteppingController(FalconVehicle(), NaNLaw()).command(0.0, np.zeros(6))
+    assert cmd.stats.status == "fallback:numerical_error"
+    assert np.array_equal(cmd.thrusts, np.zeros(4)) and np.array_equal(cmd.tau, np.zeros(3))

@@ -493,3 +493,31 @@ def test_tracked_phases_are_the_sums_of_the_solves_timings_from_zero(compiled):
     assert set(totals) == set(results[0].timings)
     for key, seconds in totals.items():
         assert seconds == pytest.approx(sum(r.timings[key] for r in results), rel=1e-12)
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_a_wrong_input_jacobian_fails_the_line_search_and_the_loop_stops_there(formulation):
+    """With dF/du of the wrong sign the QP's direction raises the true cost: the search
+    finds no sufficient decrease, and the loop ends without linearizing again."""
+    ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
+
+    class SignFlipped:
+        def __init__(self, inner):
+            self.inner, self.calls = inner, 0
+            self.nx, self.nu, self.n_params = inner.nx, inner.nu, inner.n_params
+
+        def rollout(self, *args):
+            return self.inner.rollout(*args)
+
+        def linearize(self, *args):
+            self.calls += 1
+            X, A, B = self.inner.linearize(*args)
+            return X, A, -B
+
+    model = SignFlipped(ocp.dynamics)
+    wrong = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
+    r = SQPSolver(wrong, settings=TIGHT, formulation=formulation, compiled=False).solve(x0, x_ref)
+    assert r.status is SQPStatus.LINE_SEARCH_FAILED
+    assert r.message.startswith("no sufficient decrease along QP direction 1")
+    assert model.calls == r.sqp_iterations == 1
+    assert r.cost == pytest.approx(_falcon_cost(ocp, x0, x_ref, r.U), rel=1e-12)  # its start

@@ -317,6 +317,8 @@ def test_a_rows_inputs_are_its_runs_under_their_own_names():
                  "disturbance_scale", "backend", "seed", "steps"):
         assert row[name] == getattr(spec, name), name
     assert [row[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r")] == list(spec.offset)
+    failed = execute(dataclasses.replace(spec, backend="no-such-solver"))  # in this process
+    assert "UnknownNameError" in failed["error"] and "UnknownNameError" in failed["traceback"]
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered")  # the error norms: inf, rightly

@@ -77,7 +77,7 @@ API_CASES = [
         lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), G=np.ones((1, 20)),
                                         g=np.ones(1)),
         DimensionError,
-        ["n_general = 0", "build it with n_general > 0"],
+        ["this OCP has n_general = 0", "build it with n_general > 0 to pass G, g"],
     ),
     (
         "a NaN bound",
