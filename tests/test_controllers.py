@@ -461,3 +461,18 @@ def test_a_steps_counts_are_its_subproblems_sums_and_its_times_their_max_and_sum
             assert s.extra["parallel_ms"] == max(sub.solve_ms for sub in subs)
             assert s.extra["sequential_ms"] == pytest.approx(sum(sub.solve_ms for sub in subs))
             assert "handoff_ms" not in s.extra  # only with worker threads
+
+
+def test_a_subproblem_solved_alone_is_the_one_a_dmpc_step_solves():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("eight"), FALCON)
+    x = np.array([0.3, -0.2, 0.4, 0.1, 0.0, 0.05])
+    stepping, alone = (DMPC(vehicle, reference, horizon=5) for _ in range(2))
+    for ctrl in (stepping, alone):  # one history, so one warm start each
+        ctrl.command(0.0, x)
+    x_ref = reference.states(0.1 + np.arange(6) * vehicle.dt, x)
+    forces = [alone.solve_subproblem(prob, x, x_ref, alone.assumed_forces(alone.assumed, j))
+              for j, prob in enumerate(alone.problems(5))]
+    stepping.command(0.1, x)
+    np.testing.assert_allclose(np.column_stack(forces), stepping.last_step.solution, rtol=0,
+                               atol=1e-12)

@@ -160,6 +160,7 @@ def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, mo
         ({"plant_errors": (0.8,)}, InvalidParameterError, "[0, 0.5]"),
         ({"seeds": 0}, InvalidParameterError, "seeds"),
         ({"horizons": ()}, InvalidParameterError, "empty"),
+        ({"heading_offset": -0.1}, InvalidParameterError, "heading offset must be"),
     ],
 )
 def test_bad_designs_are_rejected(changes, error, fragment):
