@@ -219,8 +219,11 @@ def test_a_failed_dmpc_step_keeps_its_shifted_assumed_thrusts():
 
 @pytest.mark.parametrize("kind", [DMPC, MDMPC])
 def test_forces_beyond_the_thrusters_reach_apply_the_shifted_plan_while_it_is_valid(kind):
-    """A force box wider than the thrusters give (a user's force_limit): the plan's
-    allocation exceeds the thrust limit, and the shifted assumed thrusts are applied."""
+    """A force box wider than the thrusters give: the shifted assumed thrusts apply.
+
+    A user's force_limit lets the plan ask for forces whose allocation exceeds the thrust
+    limit.
+    """
     vehicle = FalconVehicle(force_limit=900.0)  # N, N m; the thrusters give 318 at every corner
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     ctrl = kind(vehicle, reference, horizon=5, law=Backstepping(reference))

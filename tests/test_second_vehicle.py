@@ -52,8 +52,8 @@ def test_a_bad_vehicle_or_trajectory_says_what_was_expected(what, value, error):
         RunConfig(controller="nmpc", **{what: value})
 
 
-@pytest.mark.parametrize("B, thrust_limit", [(B_BLUEROV2, 40.0),
-                                             (np.array([[1.0, 1, 0.5], [0, 1, 2], [-1, 0, 1]]), 7.0)])
+@pytest.mark.parametrize("B, thrust_limit", [
+    (B_BLUEROV2, 40.0), (np.array([[1.0, 1, 0.5], [0, 1, 2], [-1, 0, 1]]), 7.0)])
 def test_a_vehicles_force_box_is_the_largest_its_thrusters_reach_at_every_corner(B, thrust_limit):
     from itertools import product
 

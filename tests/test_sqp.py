@@ -497,8 +497,10 @@ def test_tracked_phases_are_the_sums_of_the_solves_timings_from_zero(compiled):
 
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
 def test_a_wrong_input_jacobian_fails_the_line_search_and_the_loop_stops_there(formulation):
-    """With dF/du of the wrong sign the QP's direction raises the true cost: the search
-    finds no sufficient decrease, and the loop ends without linearizing again."""
+    """dF/du of the wrong sign: the QP's direction raises the true cost.
+
+    The search finds no sufficient decrease, and the loop ends without linearizing again.
+    """
     ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
 
     class SignFlipped:
