@@ -227,3 +227,11 @@ def test_a_qpsolvers_solvers_own_iteration_count_is_read_from_where_it_reports_i
     from sqpmpc.qp.qpsolvers_backend import _iterations
 
     assert _iterations(extras) == count
+
+
+def test_a_clarabel_exception_is_a_backend_error_that_says_so():
+    from sqpmpc.errors import BackendError
+
+    with pytest.raises(BackendError) as exc:  # q one entry too long: Clarabel's own error
+        ClarabelBackend().solve(np.eye(2), np.zeros(3), -np.ones(2), np.ones(2), None, None)
+    assert str(exc.value).startswith("Clarabel failed: ") and len(str(exc.value)) > 17

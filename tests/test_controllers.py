@@ -297,8 +297,9 @@ def test_every_controller_times_its_steps_and_names_its_problems(runs):
             np.mean([s.flops_measured for s in result.stats]))
 
 
-@pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "mdmpc"])
-def test_a_heading_one_turn_away_gives_the_same_command(controller):
+@pytest.mark.parametrize("controller, rti", [("bsc", False), ("nmpc", False), ("nmpc", True),
+                                             ("dmpc", False), ("mdmpc", False)])
+def test_a_heading_one_turn_away_gives_the_same_command(controller, rti):
     """psi and psi + 2 pi are one pose: the reference follows the vehicle's branch."""
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("eight"), FALCON)
@@ -306,9 +307,9 @@ def test_a_heading_one_turn_away_gives_the_same_command(controller):
     turned = x + np.array([0, 0, 2 * np.pi, 0, 0, 0])
     commands = []
     for state in (x, turned):
-        ctrl = build_controller(RunConfig(controller=controller, trajectory="eight"), vehicle,
-                                reference, Backstepping(reference))
-        commands.append(ctrl.command(0.0, state).tau)
+        ctrl = build_controller(RunConfig(controller=controller, trajectory="eight", rti=rti),
+                                vehicle, reference, Backstepping(reference))
+        commands.append([ctrl.command(k * 0.1, state).tau for k in range(2)])  # RTI: prepared
     np.testing.assert_allclose(commands[0], commands[1], atol=1e-6)
 
 

@@ -260,6 +260,19 @@ def test_an_rti_step_whose_qp_fails_or_raises_applies_the_shifted_plan_and_says_
     np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
 
 
+def test_an_rti_controllers_first_step_failing_falls_back_to_the_law():
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    ctrl = NMPC(vehicle, reference, horizon=5, law=law, backend=FaultyBackend("fail", every=1),
+                rti=True)
+    x = np.array([0.5, 0, 0, 0, 0, 0.0])
+    cmd = ctrl.command(0.3, x)  # no previous solution to shift
+    assert cmd.stats.status == "fallback:qp_failed"
+    np.testing.assert_allclose(cmd.thrusts, np.clip(vehicle.allocate(law.law(0.3, x)), -500, 500),
+                               atol=1e-9)
+
+
 class NaNModel:
     """The Falcon thrust-space model whose linearization turns NaN on every third call."""
 
