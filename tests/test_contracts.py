@@ -227,7 +227,7 @@ def test_a_reference_input_enters_the_cost_of_a_checked_solve():
             cost(result.X, result.U, x_ref, np.zeros_like(u_ref), ocp.stage_weights, ocp.R))
 
 
-def _scripted_run(forces, x0=(1.0, 0.0), progress=None):
+def _scripted_run(forces, x0=(1.0, 0.0), progress=None, extras=None):
     """A unit mass under a scripted force sequence, its reference the origin (no solver)."""
     from sqpmpc.controllers.base import Command, StepStats
     from sqpmpc.simulation import simulate
@@ -243,10 +243,10 @@ def _scripted_run(forces, x0=(1.0, 0.0), progress=None):
             self.k = 0
 
         def command(self, t, x):
-            force = forces[self.k]
+            force, extra = forces[self.k], (extras[self.k] if extras else {})
             self.k += 1
             return Command(np.array([force]), np.array([force]),
-                           StepStats(status="ok", solve_ms=0.5))
+                           StepStats(status="ok", solve_ms=0.5, extra=extra))
 
     class Origin:
         name = "origin"
@@ -284,3 +284,12 @@ def test_a_run_that_blows_up_stops_there_with_infinite_error():
     assert result.stop_reason == "non_finite_state" and result.interrupted
     assert result.steps == 2 and sum(ticks) == 2 and result.x.shape == (3, 2)
     assert result.final_error(1.0) == np.inf
+
+
+def test_a_step_without_an_extra_leaves_its_cell_empty():
+    from experiments.results import subproblems_csv
+
+    result = _scripted_run([0.0, 1.0, 2.0], extras=[{"budget_ms": 2.5}, {}, {"budget_ms": 4.0}])
+    lines = subproblems_csv(result).splitlines()
+    column = lines[0].split(",").index("budget_ms")
+    assert [line.split(",")[column] for line in lines[1:]] == ["2.5", "", "4.0"]

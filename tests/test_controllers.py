@@ -228,6 +228,35 @@ def test_rdmpc_stops_between_subproblems_at_its_deadline_with_the_feasible_start
     assert ctrl.contracts(0.1, x, cmd.tau) or cmd.stats.status != "ok"
 
 
+def test_a_subproblem_stopped_in_its_solve_and_two_skipped_are_three_deadline_stops():
+    """The real clock and a QP that takes 20 ms, against a 5 ms deadline.
+
+    Surge's solve passes the deadline in its first QP and stops after it; sway and yaw
+    are skipped, and their records say so.
+    """
+    import time
+
+    class SlowQP:  # native OSQP, 20 ms a QP
+        def __init__(self):
+            self.inner = OSQPBackend()
+            self.name, self.eps, self.phase_time = "slow", self.inner.eps, self.inner.phase_time
+
+        def solve(self, *args, **kwargs):
+            time.sleep(0.02)
+            return self.inner.solve(*args, **kwargs)
+
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = RDMPC(FalconVehicle(), reference, law=Backstepping(reference), horizon=5,
+                 t_max=0.01, backend=SlowQP())
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ctrl.command(0.0, x)
+    cmd = ctrl.command(0.1, x)
+    assert cmd.stats.extra["deadline_stops"] == 3
+    surge, *skipped = cmd.stats.subproblems
+    assert surge.sqp_iter == 1 and surge.sqp_status == "max_iterations"
+    assert [(s.sqp_iter, s.sqp_status) for s in skipped] == [(0, "deadline")] * 2
+
+
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_solve_past_its_deadline_stops_after_one_iteration(compiled):
     import time

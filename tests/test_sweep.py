@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
+from experiments.results import FINAL_WINDOW
 from experiments.sweep import ROWS_FILE, TIMING_COLUMNS, SweepDesign, load_rows, read_table, sweep
 from models.falcon import FALCON, TAU_MAX, Backstepping, FalconReference, FalconVehicle, step
 from models.falcon.backstepping import reference_bounds, theorem3_condition
@@ -300,6 +301,7 @@ def test_a_sweep_run_becomes_the_closed_loop_it_names(controller, scale, contrac
 def test_the_papers_disturbance_is_section_5_3s_at_any_scale():
     from experiments.runs import CyclicDisturbance
 
+    assert CyclicDisturbance().scale == 1.0  # the paper's amplitudes by default
     for scale in (1.0, 2.5):
         w = CyclicDisturbance(scale)
         for t in (0.0, 0.7, 3.1, 12.0):
@@ -317,6 +319,9 @@ def test_a_rows_inputs_are_its_runs_under_their_own_names():
     for name in ("run_id", "controller", "trajectory", "horizon", "plant_error",
                  "disturbance_scale", "backend", "seed", "steps"):
         assert row[name] == getattr(spec, name), name
+    # the last third of a short run, at most FINAL_WINDOW (s)
+    assert row["final_window_s"] == pytest.approx(min(FINAL_WINDOW, spec.steps * 0.1 / 3))
+    assert 0.0 < row["wall_s"] < 60.0  # s
     assert [row[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r")] == list(spec.offset)
     failed = execute(dataclasses.replace(spec, backend="no-such-solver"))  # in this process
     assert "UnknownNameError" in failed["error"] and "UnknownNameError" in failed["traceback"]

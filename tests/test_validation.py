@@ -302,6 +302,12 @@ API_CASES = [
         ["disturbance", "'storm'", "none, paper"],
     ),
     (
+        "rDMPC's deadline past its budget",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, deadline_fraction=1.5),
+        InvalidParameterError,
+        ["deadline_fraction must be in (0, 1]", "got 1.5"],
+    ),
+    (
         "rDMPC's initial iteration limit of 0",
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
         InvalidParameterError,
@@ -341,3 +347,7 @@ def test_every_controller_rejects_a_bad_measurement(controller, t, x, error, fra
     with pytest.raises(error) as exc:
         controller.command(t, x)
     assert says(str(exc.value), fragment), str(exc.value)
+
+
+def test_rdmpcs_deadline_may_be_its_whole_budget():
+    assert RDMPC(VEHICLE, REFERENCE, law=LAW, deadline_fraction=1.0).deadline_fraction == 1.0

@@ -359,9 +359,11 @@ class DMPC:
 
     # -- helpers ----------------------------------------------------------------------
     @staticmethod
-    def _stats(prob, result: SQPResult | None, elapsed: float, relaxed: bool) -> SubproblemStats:
+    def _stats(prob, result: SQPResult | None, elapsed: float, relaxed: bool,
+               unsolved: str = "backend_error") -> SubproblemStats:
+        """A subproblem's statistics; ``unsolved`` names why there is no result."""
         if result is None:
-            return SubproblemStats(prob.sub.name, elapsed, 0, 0, "backend_error", 0.0, 0.0, relaxed)
+            return SubproblemStats(prob.sub.name, elapsed, 0, 0, unsolved, 0.0, 0.0, relaxed)
         return subproblem_stats(prob.sub.name, result, elapsed, relaxed)
 
     @staticmethod
@@ -473,17 +475,16 @@ class MDMPC(DMPC):
             any_relaxed |= relaxed
             contraction.append(record)
             if self._out_of_time():  # rDMPC's deadline: the feasible start, unsolved
-                F, elapsed, result = None, 0.0, None
-                failures.append("deadline")
+                F, elapsed, result, reason = None, 0.0, None, "deadline"
             else:
                 X_hat = self.vehicle.rollout(x, tau_hat)
                 states.append(X_hat)
                 F, elapsed, result = self._solve(_Job(prob, x, x_ref, tau_hat, X_hat,
                                                       tau_d[:, i:i + 1], G, g, U0, max_iter))
-                if F is None:
-                    failures.append(self._reason(result))
-            subs.append(self._stats(prob, result, elapsed, relaxed))
+                reason = self._reason(result)
+            subs.append(self._stats(prob, result, elapsed, relaxed, reason))
             if F is None:
+                failures.append(reason)
                 F = np.clip(U0[:, 0], -limit, limit)
             tau_hat[:, i] = F
             first[i] = F[0]
