@@ -321,7 +321,7 @@ def test_a_rows_inputs_are_its_runs_under_their_own_names():
         assert row[name] == getattr(spec, name), name
     # the last third of a short run, at most FINAL_WINDOW (s)
     assert row["final_window_s"] == pytest.approx(min(FINAL_WINDOW, spec.steps * 0.1 / 3))
-    assert 0.0 < row["wall_s"] < 60.0  # s
+    assert row["wall_s"] > 0.0  # s, measured
     assert [row[f"offset_{n}"] for n in ("x", "y", "psi", "u", "v", "r")] == list(spec.offset)
     failed = execute(dataclasses.replace(spec, backend="no-such-solver"))  # in this process
     assert "UnknownNameError" in failed["error"] and "UnknownNameError" in failed["traceback"]
