@@ -190,6 +190,21 @@ def test_rdmpc_by_default_keeps_its_horizon_and_adapts_only_its_iteration_limit(
     assert ctrl.i_max == 1 + ctrl.delta_i2 and ctrl.current_horizon == 5
 
 
+def test_rdmpc_shortening_its_horizon_step_by_step_refits_its_assumed_thrusts():
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = RDMPC(FalconVehicle(), reference, law=Backstepping(reference), horizon=5, i_max=1,
+                 t_max=1e-9, adapt_horizon=True, min_horizon=3, apply_late=True,
+                 stop_at_deadline=False)  # every step over budget: N shrinks by one a step
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    horizons = []
+    for k in range(4):
+        cmd = ctrl.command(k * 0.1, x)
+        horizons.append(cmd.stats.extra["horizon"])
+        assert np.isfinite(cmd.tau).all()
+        assert ctrl.assumed.current.shape == (int(horizons[-1]), 3)  # (N, n_force)
+    assert horizons == [5, 4, 3, 3]
+
+
 def test_rdmpc_with_a_binding_budget_adapts_and_converges():
     result = run(RunConfig(controller="rdmpc", trajectory="sine", time_budget=2e-4))
     caps = [s.extra["i_sqp_max"] for s in result.stats]
@@ -506,3 +521,20 @@ def test_a_subproblem_solved_alone_is_the_one_a_dmpc_step_solves():
     stepping.command(0.1, x)
     np.testing.assert_allclose(np.column_stack(forces), stepping.last_step.solution, rtol=0,
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("form", ["paper", "sampled"])
+def test_an_applied_mdmpc_step_records_each_subsystems_contraction_row(form):
+    from sqpmpc.controllers import MDMPC
+
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = MDMPC(FalconVehicle(), reference, law=Backstepping(reference), contraction=form)
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ctrl.command(0.0, x)
+    cmd = ctrl.command(0.1, x)
+    assert not cmd.stats.status.startswith("fallback")
+    record = ctrl.last_step.contraction  # (c_i, bound, relaxed) or (lower, upper, relaxed)
+    assert len(record) == 3 and all(len(r) == 3 and isinstance(r[2], bool) for r in record)
+    if form == "sampled":  # the applied first forces lie in their intervals, (F_j(0))
+        for (lower, upper, _), F in zip(record, ctrl.last_step.solution[0], strict=True):
+            assert lower - 1e-6 <= F <= upper + 1e-6

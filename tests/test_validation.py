@@ -308,6 +308,12 @@ API_CASES = [
         ["deadline_fraction must be in (0, 1]", "got 1.5"],
     ),
     (
+        "an unknown contraction form",
+        lambda: MDMPC(VEHICLE, REFERENCE, law=LAW, contraction="sideways"),
+        UnknownNameError,
+        ["contraction form", "'sideways'", "paper"],
+    ),
+    (
         "rDMPC's initial iteration limit of 0",
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
         InvalidParameterError,

@@ -510,16 +510,16 @@ class MDMPC(DMPC):
         """The row ``c_i F(0) <= bound``, relaxed to the least violation inside ``|F| <= limit``."""
         G = np.zeros((1, horizon))
         if abs(c_i) < CONTRACTION_DEGENERATE:
-            return G, np.array([max(bound, 0.0) + 1.0]), bound < 0.0
+            return G, np.array([max(bound, 0.0) + 1.0]), bool(bound < 0.0)
         G[0, 0] = 1.0
         if c_i > 0:
             value = bound / c_i
-            relaxed = value < -limit
+            relaxed = bool(value < -limit)
             return G, np.array([max(value, -limit)]), relaxed
         # c_i < 0: c_i F <= bound  <=>  F >= bound / c_i, i.e. -F <= -bound / c_i
         G[0, 0] = -1.0
         value = bound / c_i
-        relaxed = value > limit
+        relaxed = bool(value > limit)
         return G, np.array([-min(value, limit)]), relaxed
 
     @staticmethod
