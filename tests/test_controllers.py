@@ -442,6 +442,12 @@ def test_a_summary_gives_each_step_extras_range_and_mean():
             "sequential_ms"}
     assert all(set(s.extra) == keys for s in result.stats)  # Algorithm 3 and the two timings
     assert {s.extra["t_max_ms"] for s in result.stats} == {100.0}  # the paper's 0.1 s
+    for name in ("surge", "sway", "yaw"):  # per subproblem, over the steps
+        subs = [sub for s in result.stats for sub in s.subproblems if sub.name == name]
+        by_name = summary["subproblems"][name]
+        assert by_name["solve_ms_mean"] == pytest.approx(np.mean([s.solve_ms for s in subs]))
+        assert by_name["sqp_iter_mean"] == pytest.approx(np.mean([s.sqp_iter for s in subs]))
+        assert by_name["qp_iter_mean"] == pytest.approx(np.mean([s.qp_iter for s in subs]))
     for key in keys:
         values = [s.extra[key] for s in result.stats]
         assert (summary[f"{key}_min"], summary[f"{key}_max"]) == (min(values), max(values))
@@ -538,3 +544,35 @@ def test_an_applied_mdmpc_step_records_each_subsystems_contraction_row(form):
     if form == "sampled":  # the applied first forces lie in their intervals, (F_j(0))
         for (lower, upper, _), F in zip(record, ctrl.last_step.solution[0], strict=True):
             assert lower - 1e-6 <= F <= upper + 1e-6
+
+
+@pytest.mark.parametrize("controller", ["nmpc", "dmpc"])
+def test_step_and_subproblem_times_are_milliseconds_of_the_controllers_clock(controller,
+                                                                           monkeypatch):
+    """A clock that advances 1 ms at each reading: every interval is a whole ms count."""
+    from types import SimpleNamespace
+
+    from sqpmpc.controllers import distributed, nmpc
+
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = build_controller(RunConfig(controller=controller), FalconVehicle(), reference,
+                            Backstepping(reference))
+    ticks = iter(np.arange(1e6) * 1e-3)  # s
+    clock = SimpleNamespace(perf_counter=lambda: next(ticks))
+    monkeypatch.setattr(nmpc, "time", clock)
+    monkeypatch.setattr(distributed, "time", clock)
+    stats = ctrl.command(0.0, np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])).stats
+    # NMPC: start, after the solve (the subproblem: 1 ms), at the record (the step: 2 ms);
+    # DMPC: each subproblem is one reading after its start
+    expected = [1.0] if controller == "nmpc" else [1.0, 1.0, 1.0]
+    assert [sub.solve_ms for sub in stats.subproblems] == pytest.approx(expected, rel=1e-9)
+    assert stats.solve_ms == pytest.approx(round(stats.solve_ms), rel=1e-9)  # whole ms
+    assert stats.solve_ms >= sum(expected) + (1 if controller == "nmpc" else 0)
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_a_run_configs_parallel_choice_reaches_dmpc(parallel):
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = build_controller(RunConfig(controller="dmpc", parallel=parallel), FalconVehicle(),
+                            reference, Backstepping(reference))
+    assert ctrl.parallel is parallel

@@ -202,6 +202,12 @@ API_CASES = [
         ["-2.0", "0.2 for 20%"],
     ),
     (
+        "an infinite plant error",
+        lambda: FALCON.with_hydrodynamic_error(np.inf),
+        InvalidParameterError,
+        ["plant error must be a finite number", "got inf"],
+    ),
+    (
         "stopping trajectory",
         lambda: FalconReference(Sinusoid(speed=0.0), FALCON, duration=20.0),
         TrajectoryError,
