@@ -324,8 +324,8 @@ def test_a_long_first_compilation_is_announced_once_unless_quiet(announce, monke
     monkeypatch.setattr(compiled, "_warned", set())
     monkeypatch.setitem(compiled.ANNOUNCE, "compilation", announce)
     capsys.readouterr()
-    for horizon in (5, 6):  # two structures, both "slow" to compile
-        SQPSolver(centralized_ocp(FalconVehicle(), horizon), compiled=True)
+    for hessian in ("gauss-newton", "exact"):  # two structures, both "slow" to compile
+        SQPSolver(centralized_ocp(FalconVehicle(), 5), compiled=True, hessian=hessian)
     err = capsys.readouterr().err
     expected = "sqpmpc: compiled the SQP kernels in 2.0 s (first use; numba caches them"
     assert err.count(expected) == (1 if announce else 0), err

@@ -211,10 +211,13 @@ def test_iteration_cap_is_exact():
         assert r.status is SQPStatus.MAX_ITERATIONS
 
 
-def test_non_convergence_is_a_status_and_a_warning():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_non_convergence_is_a_status_and_a_warning_at_the_callers_line(compiled):
     ocp, x0, x_ref = falcon_instance("eight", 10, 0.0)
-    with pytest.warns(UserWarning, match="did not converge"):
-        r = solve(ocp, x0, x_ref, settings=SQPSettings(max_iter=1, kkt_tol=1e-14))
+    solver = SQPSolver(ocp, settings=SQPSettings(max_iter=1, kkt_tol=1e-14), compiled=compiled)
+    with pytest.warns(UserWarning, match="did not converge") as caught:
+        r = solver.solve(x0, x_ref)
+    assert caught[0].filename == __file__  # attributed to the solve's caller, not the engine
     assert r.status is SQPStatus.MAX_ITERATIONS
     assert np.all(np.isfinite(r.U))
 
@@ -288,8 +291,13 @@ def test_flops_model_by_hand_for_twenty_decision_variables():
 
 @pytest.mark.parametrize("compiled", [False, True])
 def test_result_reports_flops_of_its_own_iterations(compiled):
+    import time
+
     ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
-    r = solve(ocp, x0, x_ref, settings=TIGHT, compiled=compiled)
+    solver = SQPSolver(ocp, settings=TIGHT, compiled=compiled)
+    start = time.perf_counter()
+    r = solver.solve(x0, x_ref)
+    assert r.timings["total"] <= time.perf_counter() - start  # s, within the call
     assert r.flops["measured"] == pytest.approx(sqp_flops(20, r.qp_iterations, 1e-6)[0])
     # OSQP's own timers (update, solve) inside the engine's wall clock
     assert r.timings["qp_update"] + r.timings["qp_solve"] <= r.timings["total"]

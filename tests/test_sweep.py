@@ -162,11 +162,20 @@ def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, mo
         ({"seeds": 0}, InvalidParameterError, "seeds"),
         ({"horizons": ()}, InvalidParameterError, "empty"),
         ({"heading_offset": -0.1}, InvalidParameterError, "heading offset must be"),
+        ({"steps": 0}, InvalidParameterError, "steps"),
     ],
 )
 def test_bad_designs_are_rejected(changes, error, fragment):
-    with pytest.raises(error, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+    from .test_validation import says
+
+    with pytest.raises(error) as exc:
         SweepDesign(**changes)
+    assert says(str(exc.value), fragment), str(exc.value)
+
+
+def test_a_design_without_offsets_starts_every_run_on_the_reference():
+    design = SweepDesign(position_offset=0.0, heading_offset=0.0, velocity_offset=0.0)
+    assert all(not any(run.offset) for run in design.runs())
 
 
 def test_where_theorem_3_condition_holds_the_law_stays_within_tau_max():
