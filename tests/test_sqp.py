@@ -531,3 +531,24 @@ def test_a_wrong_input_jacobian_fails_the_line_search_and_the_loop_stops_there(f
     assert r.message.startswith("no sufficient decrease along QP direction 1")
     assert model.calls == r.sqp_iterations == 1
     assert r.cost == pytest.approx(_falcon_cost(ocp, x0, x_ref, r.U), rel=1e-12)  # its start
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_fixed_input_and_a_bound_in_name_only_leave_the_inputs_unscaled(compiled):
+    """Inputs are scaled by half their bound range, unless it is 0 (a fixed input) or
+    beyond SCALE_LIMIT (no real bound): such a bound changes nothing else."""
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    lb, ub = np.full((5, 4), -500.0), np.full((5, 4), 500.0)
+    lb[:, 0] = ub[:, 0] = 100.0  # N: thruster 0 held at 100 N
+    loose = ub.copy()
+    loose[:, 1] = 1e15  # N: thruster 1 bounded above in name only
+    runs = {}
+    for name, upper in (("fixed", ub), ("loose", loose)):
+        bounded = OCP(ocp.dynamics, 5, ocp.Q, ocp.R, ocp.P, lb, upper)
+        runs[name] = SQPSolver(bounded, accurate_osqp(), TIGHT, compiled=compiled).solve(x0, x_ref)
+        assert np.isfinite(runs[name].U).all() and runs[name].status.converged
+        np.testing.assert_allclose(runs[name].U[:, 0], 100.0, atol=1e-6)
+    # thruster 1's upper bound of 500 N is inactive here, so 1e15 N finds the same plan
+    assert np.all(runs["fixed"].U[:, 1] < 499.0)
+    # to 0.05 N: the SQP's stopping test is in the scaled inputs, which thruster 1 left
+    np.testing.assert_allclose(runs["loose"].U, runs["fixed"].U, atol=0.05)

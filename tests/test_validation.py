@@ -22,6 +22,8 @@ from sqpmpc.ocp import OCP
 from sqpmpc.qp import make_backend
 from sqpmpc.sqp import SQPSettings, SQPSolver
 
+from .problems import LinearDynamics
+
 VEHICLE = FalconVehicle()
 REFERENCE = FalconReference(trajectory_by_name("sine"), FALCON)
 LAW = Backstepping(REFERENCE)
@@ -318,6 +320,28 @@ API_CASES = [
         lambda: MDMPC(VEHICLE, REFERENCE, law=LAW, contraction="sideways"),
         UnknownNameError,
         ["contraction form", "'sideways'", "paper"],
+    ),
+    ("a run's horizon of 0", lambda: RunConfig(horizon=0), InvalidParameterError,
+     ["horizon N", "got 0"]),
+    (
+        "a run's unknown Hessian",
+        lambda: RunConfig(hessian="newton"),
+        UnknownNameError,
+        ["Hessian", "'newton'", "gauss-newton"],
+    ),
+    (
+        "a vehicle class that is not a FalconVehicle",
+        lambda: RunConfig(vehicle="models.trajectories:Circle"),
+        InvalidParameterError,
+        ["must be a FalconVehicle subclass", "see docs/your-own-vehicle.md for other models"],
+    ),
+    (
+        "the compiled path for a model without C kernels",
+        lambda: SQPSolver(OCP(LinearDynamics(np.eye(2), np.eye(2)), 3, np.eye(2), np.eye(2),
+                              np.eye(2), -1.0, 1.0), compiled=True),
+        InvalidParameterError,
+        ["compiled=True cannot run", "the model offers no C kernels "
+         "(sqpmpc.dynamics.CompiledDynamics)"],
     ),
     (
         "rDMPC's initial iteration limit of 0",
