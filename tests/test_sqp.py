@@ -535,8 +535,10 @@ def test_a_wrong_input_jacobian_fails_the_line_search_and_the_loop_stops_there(f
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_fixed_input_and_a_bound_in_name_only_leave_the_inputs_unscaled(compiled):
-    """Inputs are scaled by half their bound range, unless it is 0 (a fixed input) or
-    beyond SCALE_LIMIT (no real bound): such a bound changes nothing else."""
+    """An input is scaled by half its bound range, unless that is 0 or beyond SCALE_LIMIT.
+
+    A fixed input (range 0) or a bound in name only changes nothing else.
+    """
     ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
     lb, ub = np.full((5, 4), -500.0), np.full((5, 4), 500.0)
     lb[:, 0] = ub[:, 0] = 100.0  # N: thruster 0 held at 100 N
