@@ -23,6 +23,8 @@ def test_every_recorded_step_is_the_plant_under_the_recorded_command_and_disturb
                            plant_error=0.2, disturbance="paper", disturbance_scale=2.0))
     plant = FALCON.with_hydrodynamic_error(0.2)
     assert np.abs(result.disturbance).max() > 10.0  # the disturbance is there to matter
+    # the position error is the planar distance to the reference (m)
+    np.testing.assert_allclose(result.position_error(), np.hypot(*(result.x - result.x_d)[:, :2].T))
     for k in range(result.steps):
         expected = step(result.x[k], result.tau[k] + result.disturbance[k], plant, 0.1)
         np.testing.assert_allclose(result.x[k + 1], expected, rtol=0, atol=1e-12)

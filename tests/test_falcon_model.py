@@ -138,8 +138,8 @@ def test_continuous_dynamics_at_rest_is_thrust_over_inertia():
 
 @pytest.mark.parametrize("method", ["euler", "rk4"])
 def test_the_default_model_is_the_whole_vehicle_driven_by_generalized_forces(method):
-    dyn = FalconDynamics(FALCON, 0.1, method=method)
-    assert (dyn.nx, dyn.nu) == (6, 3)
+    dyn = FalconDynamics(FALCON, method=method)
+    assert (dyn.nx, dyn.nu, dyn.dt) == (6, 3, 0.1)  # the paper's delta of 0.1 s
     rng = np.random.default_rng(3)
     x0, U = rng.uniform(-1, 1, 6), rng.uniform(-200, 200, (4, 3))  # m, rad, m/s; N, N m
     X = dyn.rollout(x0, U, np.zeros((4, 9)))

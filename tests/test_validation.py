@@ -343,6 +343,14 @@ API_CASES = [
         ["compiled=True cannot run", "the model offers no C kernels "
          "(sqpmpc.dynamics.CompiledDynamics)"],
     ),
+    ("a negative thrust weight", lambda: FalconVehicle(r_weight=-1.0), InvalidParameterError,
+     ["r_weight", "got -1.0"]),
+    (
+        "a trajectory that is a number",
+        lambda: RunConfig(trajectory=3.0),
+        InvalidParameterError,
+        ["a name, a module:Class path or a PlanarTrajectory", "got float"],
+    ),
     (
         "rDMPC's initial iteration limit of 0",
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
