@@ -330,3 +330,20 @@ def test_a_long_first_compilation_is_announced_once_unless_quiet(announce, monke
     expected = "sqpmpc: compiled the SQP kernels in 2.0 s (first use; numba caches them"
     assert err.count(expected) == (1 if announce else 0), err
 
+
+
+@pytest.mark.parametrize("settings", [
+    SQPSettings(warn=False),  # converged
+    SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False),  # a stalled cut step
+    SQPSettings(max_iter=2, warn=False),  # the iteration limit
+    SQPSettings(step_tol=0.3, warn=False),  # a QP step below step_tol
+], ids=["converged", "stalled", "limit", "small-step"])
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, formulation):
+    reference = FalconReference(trajectory_by_name("eight"), FALCON, 20.0)
+    ocp = centralized_ocp(FalconVehicle(), 8)
+    x0 = np.array([0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
+    x_ref = reference.states(3.0 + 0.1 * np.arange(9), x0)
+    a, b = (SQPSolver(ocp, settings=settings, formulation=formulation,
+                      compiled=compiled).solve(x0, x_ref) for compiled in (True, False))
+    assert (a.status, a.message, a.sqp_iterations) == (b.status, b.message, b.sqp_iterations)
