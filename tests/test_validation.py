@@ -352,6 +352,12 @@ API_CASES = [
         ["a name, a module:Class path or a PlanarTrajectory", "got float"],
     ),
     (
+        "a reference asked for at a time that is not finite",
+        lambda: REFERENCE.states(np.array([0.0, np.nan]), np.zeros(6)),
+        NonFiniteError,
+        ["reference times must be finite seconds", "check the time passed to the controller"],
+    ),
+    (
         "rDMPC's initial iteration limit of 0",
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, i_max=0),
         InvalidParameterError,
