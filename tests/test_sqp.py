@@ -1,5 +1,6 @@
 """The SQP engine: condensing, closed forms, an independent NLP solver, backends (issue 3)."""
 
+import os
 import warnings
 
 import numpy as np
@@ -211,6 +212,8 @@ def test_iteration_cap_is_exact():
         assert r.status is SQPStatus.MAX_ITERATIONS
 
 
+@pytest.mark.skipif("MUTANT_UNDER_TEST" in os.environ,
+                    reason="mutmut's trampolines add stack frames between caller and engine")
 @pytest.mark.parametrize("compiled", [True, False])
 def test_non_convergence_is_a_status_and_a_warning_at_the_callers_line(compiled):
     ocp, x0, x_ref = falcon_instance("eight", 10, 0.0)
