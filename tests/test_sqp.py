@@ -359,11 +359,11 @@ def test_solve_rejects_bad_data():
         solve(ocp, bad, x_ref)
 
 
-class _JacobianTurnsNaN:
-    """The Falcon model whose Jacobians (not its states) turn NaN from call ``bad_from`` on."""
+class _AlteredJacobians:
+    """A model whose Jacobians (not its states) ``alter(call, A, B)`` changes; calls counted."""
 
-    def __init__(self, inner, bad_from):
-        self.inner, self.calls, self.bad_from = inner, 0, bad_from
+    def __init__(self, inner, alter):
+        self.inner, self.alter, self.calls = inner, alter, 0
         self.nx, self.nu, self.n_params = inner.nx, inner.nu, inner.n_params
 
     def rollout(self, *args):
@@ -372,16 +372,15 @@ class _JacobianTurnsNaN:
     def linearize(self, *args):
         self.calls += 1
         X, A, B = self.inner.linearize(*args)
-        if self.calls >= self.bad_from:
-            A = np.full_like(A, np.nan)
-        return X, A, B
+        return (X, *self.alter(self.calls, A, B))
 
 
 @pytest.mark.parametrize("bad_from, message", [
     (1, "NaN or inf in the model at the initial guess"), (2, "NaN or inf in the model")])
 def test_a_model_whose_jacobians_turn_nan_ends_the_python_loop_with_a_status(bad_from, message):
     ocp, x0, x_ref = falcon_instance("eight", 5, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
-    model = _JacobianTurnsNaN(ocp.dynamics, bad_from)
+    model = _AlteredJacobians(ocp.dynamics, lambda call, A, B: (
+        np.full_like(A, np.nan) if call >= bad_from else A, B))  # NaN from call bad_from on
     sick = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
     r = SQPSolver(sick, settings=TIGHT).solve(x0, x_ref)
     assert r.status is SQPStatus.NUMERICAL_ERROR and r.message == message
@@ -514,20 +513,7 @@ def test_a_wrong_input_jacobian_fails_the_line_search_and_the_loop_stops_there(f
     """
     ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
 
-    class SignFlipped:
-        def __init__(self, inner):
-            self.inner, self.calls = inner, 0
-            self.nx, self.nu, self.n_params = inner.nx, inner.nu, inner.n_params
-
-        def rollout(self, *args):
-            return self.inner.rollout(*args)
-
-        def linearize(self, *args):
-            self.calls += 1
-            X, A, B = self.inner.linearize(*args)
-            return X, A, -B
-
-    model = SignFlipped(ocp.dynamics)
+    model = _AlteredJacobians(ocp.dynamics, lambda call, A, B: (A, -B))
     wrong = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
     r = SQPSolver(wrong, settings=TIGHT, formulation=formulation, compiled=False).solve(x0, x_ref)
     assert r.status is SQPStatus.LINE_SEARCH_FAILED
