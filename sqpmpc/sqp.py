@@ -466,7 +466,7 @@ class SQPSolver:
         self._phase = dict.fromkeys(_PYTHON_PHASES, 0.0)
         qp_phase0 = dict(self._qp.phase_time)
         loop = _Loop(U=d.U, feasible=self._feasible(d),
-                     Gs=d.G * self.scale if d.G.shape[0] else None)
+                     Gs=self._scaled_rows(d))
         if not self._linearize(d, loop, check_gradient=True):
             loop.end(SQPStatus.NUMERICAL_ERROR, message="NaN or inf in the model at the "
                      "initial guess")
@@ -621,9 +621,12 @@ class SQPSolver:
     def _rti_qp(self, p: dict, d: _SolveData, dx0: np.ndarray):
         assert self._qp is not None
         lbs, ubs, h = self._step_bounds(d, d.U)
-        Gs = d.G * self.scale if d.G.shape[0] else None
-        return self._qp.solve(p["model"], p["grad"], lbs, ubs, Gs, h,
+        return self._qp.solve(p["model"], p["grad"], lbs, ubs, self._scaled_rows(d), h,
                               x0_shift=p["sensitivity"] @ dx0)
+
+    def _scaled_rows(self, d: _SolveData) -> np.ndarray | None:
+        """The rows G in the scaled steps, ``G diag(scale)``; None without rows."""
+        return d.G * self.scale if d.G.shape[0] else None
 
     def _step_bounds(self, d: _SolveData, U: np.ndarray):
         """The QP's bounds at U in the scaled steps, and the rows' ``g - G U`` (None without)."""

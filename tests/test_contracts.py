@@ -93,15 +93,35 @@ def test_the_line_search_cuts_a_step_that_overshoots_and_keeps_sufficient_decrea
     assert solver._line_search(data, U, -d, J, -slope, True)[1] is None
 
 
+class _Origin:
+    """The reference of the unit-mass craft below: rest at the origin."""
+
+    name = "origin"
+
+    def states(self, t, x_now=None):
+        return np.zeros((np.size(t), 2))
+
+
+def _unit_mass(x, tau):
+    """A 1-DOF craft of unit mass, [p (m), v (m/s)], Euler at 0.1 s."""
+    return x + 0.1 * np.array([x[1], tau[0]])
+
+
+def _unit_mass_channels():
+    """Its one force, its two thrusters (half the force each), its 1-D position."""
+    from sqpmpc.vehicle import Channels
+
+    return Channels(states=("p", "v"), forces=("F",), thrusters=("left", "right"),
+                    position=(0,), pose=(0,))
+
+
 def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path):
     """A 1-DOF craft with one force and two thrusters, not a Falcon: names come from it."""
     from experiments.results import summarize, trajectory_columns, write_result
     from sqpmpc.controllers.base import Command, StepStats
     from sqpmpc.simulation import simulate
-    from sqpmpc.vehicle import Channels
 
-    channels = Channels(states=("p", "v"), forces=("F",), thrusters=("left", "right"),
-                        position=(0,), pose=(0,))
+    channels = _unit_mass_channels()
 
     class Hold:  # a PD law on the position, split over the two thrusters
         name, horizon = "pd", None
@@ -114,16 +134,7 @@ def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path
             return Command(np.array([force]), np.array([force, force]) / 2,
                            StepStats(status="ok", solve_ms=0.0))
 
-    class Origin:
-        name = "origin"
-
-        def states(self, t, x_now=None):
-            return np.zeros((np.size(t), 2))
-
-    def plant(x, tau):  # a unit mass, Euler at 0.1 s
-        return x + 0.1 * np.array([x[1], tau[0]])
-
-    result = simulate(plant, Hold(), Origin(), [1.0, 0.0], 200, 0.1, channels=channels)
+    result = simulate(_unit_mass, Hold(), _Origin(), [1.0, 0.0], 200, 0.1, channels=channels)
     np.testing.assert_allclose(result.position_error(), np.abs(result.x[:, 0]))
     assert result.final_error(1.0) < 0.05
     write_result(result, tmp_path, plots=True)
@@ -233,10 +244,6 @@ def _scripted_run(forces, x0=(1.0, 0.0), progress=None, extras=None):
     """A unit mass under a scripted force sequence, its reference the origin (no solver)."""
     from sqpmpc.controllers.base import Command, StepStats
     from sqpmpc.simulation import simulate
-    from sqpmpc.vehicle import Channels
-
-    channels = Channels(states=("p", "v"), forces=("F",), thrusters=("one",), position=(0,),
-                        pose=(0,))
 
     class Script:
         name, horizon = "script", None
@@ -247,20 +254,11 @@ def _scripted_run(forces, x0=(1.0, 0.0), progress=None, extras=None):
         def command(self, t, x):
             force, extra = forces[self.k], (extras[self.k] if extras else {})
             self.k += 1
-            return Command(np.array([force]), np.array([force]),
+            return Command(np.array([force]), np.array([force, force]) / 2,
                            StepStats(status="ok", solve_ms=0.5, extra=extra))
 
-    class Origin:
-        name = "origin"
-
-        def states(self, t, x_now=None):
-            return np.zeros((np.size(t), 2))
-
-    def plant(x, tau):  # Euler at 0.1 s
-        return x + 0.1 * np.array([x[1], tau[0]])
-
-    return simulate(plant, Script(), Origin(), list(x0), len(forces), 0.1, channels=channels,
-                    progress=progress)
+    return simulate(_unit_mass, Script(), _Origin(), list(x0), len(forces), 0.1,
+                    channels=_unit_mass_channels(), progress=progress)
 
 
 def test_a_runs_error_and_chatter_are_the_means_over_their_windows():

@@ -402,21 +402,15 @@ def test_the_python_loop_returns_the_states_of_its_inputs(formulation):
                          ids=["tight", "default", "two-iterations"])
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
 def test_the_python_loop_linearizes_once_for_each_qp_and_never_after_it_stops(
-        formulation, settings, monkeypatch):
+        formulation, settings):
     ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
-    calls = []
-    linearize = ocp.dynamics.linearize
-
-    def counted(*args):
-        calls.append(1)
-        return linearize(*args)
-
-    monkeypatch.setattr(ocp.dynamics, "linearize", counted)
-    solver = SQPSolver(ocp, settings=settings, formulation=formulation, compiled=False)
-    r = solver.solve(x0, x_ref)
+    model = _AlteredJacobians(ocp.dynamics, lambda call, A, B: (A, B))  # counts, changes none
+    counted = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
+    r = SQPSolver(counted, settings=settings, formulation=formulation,
+                  compiled=False).solve(x0, x_ref)
     # the first linearization feeds the first QP, each accepted step's the next one: a
     # loop that stops (converged, minimal step, iteration limit) linearizes no more
-    assert r.sqp_iterations > 0 and len(calls) == r.sqp_iterations, (r.status, len(calls))
+    assert r.sqp_iterations > 0 and model.calls == r.sqp_iterations, (r.status, model.calls)
 
 
 @pytest.mark.parametrize("formulation, compiled", [("condensed", False), ("condensed", True),

@@ -333,9 +333,10 @@ class DMPC:
         subs, failures = [], []
         for job, (F, elapsed, result) in zip(jobs, outcomes, strict=True):
             i = job.prob.sub.input
-            subs.append(self._stats(job.prob, result, elapsed, False))
+            reason = self._reason(result)
+            subs.append(self._stats(job.prob, result, elapsed, False, reason))
             if F is None:  # keep the subsystem's own assumed thrust, (16)
-                failures.append(self._reason(result))
+                failures.append(reason)
                 F = job.tau_hat[:, i]
             tau_star[:, i] = F
         return _Solved(tau_star, subs, failures, False, section_ms,
@@ -360,7 +361,7 @@ class DMPC:
     # -- helpers ----------------------------------------------------------------------
     @staticmethod
     def _stats(prob, result: SQPResult | None, elapsed: float, relaxed: bool,
-               unsolved: str = "backend_error") -> SubproblemStats:
+               unsolved: str) -> SubproblemStats:
         """A subproblem's statistics; ``unsolved`` names why there is no result."""
         if result is None:
             return SubproblemStats(prob.sub.name, elapsed, 0, 0, unsolved, 0.0, 0.0, relaxed)
