@@ -134,7 +134,11 @@ class ClosedSpline(PlanarTrajectory):
         closed = np.vstack([pts, pts[:1]])
         chord = np.hypot(*np.diff(closed, axis=0).T)
         if np.any(chord <= 0):
-            raise InvalidParameterError("consecutive waypoints must differ")
+            k = int(np.argmax(chord <= 0))
+            raise InvalidParameterError(
+                f"consecutive waypoints must differ, but waypoints {k} and "
+                f"{(k + 1) % len(pts)} are both {pts[k].tolist()}; drop the repeat (the "
+                "spline closes itself: the last waypoint must not repeat the first)")
         knots = np.concatenate([[0.0], np.cumsum(chord)]) / speed
         self.period = float(knots[-1])
         self._spline = make_interp_spline(knots, closed, k=5, bc_type="periodic")

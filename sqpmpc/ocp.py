@@ -66,6 +66,12 @@ class OCP:
                 f"lb = {lb[k, i]} > ub = {ub[k, i]}; "
                 "swap the two bounds"
             )
+        if np.any(lb == np.inf) or np.any(ub == -np.inf):
+            k, i = np.argwhere((lb == np.inf) | (ub == -np.inf))[0]
+            raise InvalidParameterError(
+                f"bounds must admit a finite input; at stage {k}, input {i}: "
+                f"lb = {lb[k, i]}, ub = {ub[k, i]}; use -inf for no lower bound and inf "
+                "for no upper bound")
         n_general = positive_int(self.n_general, "n_general", minimum=0)
         W = np.empty((N + 1, nx, nx))
         W[:N] = Q

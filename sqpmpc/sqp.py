@@ -291,7 +291,7 @@ class SQPSolver:
             raise InvalidParameterError(f"compiled must be 'auto', True or False, got {compiled!r}")
         self.hessian = hessian
         lb, ub = ocp.lb.ravel(), ocp.ub.ravel()
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over="ignore"):  # ub - lb overflows for bounds near +-1.8e308
             span = 0.5 * (ub - lb)
         # inputs in units of their bound range; no range, or one beyond SCALE_LIMIT (a
         # bound in name only), leaves an input unscaled

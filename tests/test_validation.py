@@ -8,7 +8,7 @@ import pytest
 from experiments.runs import RunConfig
 from models.falcon import FALCON, Backstepping, FalconDynamics, FalconReference, FalconVehicle
 from models.falcon.parameters import FalconParameters
-from models.trajectories import Circle, Sinusoid, load_class, trajectory_by_name
+from models.trajectories import Circle, ClosedSpline, Sinusoid, load_class, trajectory_by_name
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
 from sqpmpc.errors import (
     DimensionError,
@@ -91,7 +91,7 @@ API_CASES = [
         "a massless yaw inertia",
         lambda: FalconParameters(I_z=0.0),
         InvalidParameterError,
-        ["FalconParameters.I_z must be positive", "got 0.0"],
+        ["FalconParameters.I_z must be positive", "got 0.0", "makes the model unstable"],
     ),
     (
         "added mass beyond the mass",
@@ -195,7 +195,7 @@ API_CASES = [
         "negative damping",
         lambda: FalconParameters(D_u=-1.0),
         InvalidParameterError,
-        ["D_u", "-1.0"],
+        ["D_u", "-1.0", "a negative mass or damping makes the model unstable"],
     ),
     (
         "plant error <= -1",
@@ -368,6 +368,52 @@ API_CASES = [
         lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, t_max=0.0),
         InvalidParameterError,
         ["t_max", "got 0.0"],
+    ),
+    (
+        "a spline through a repeated waypoint",
+        lambda: ClosedSpline([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+        InvalidParameterError,
+        ["consecutive waypoints must differ", "waypoints 1 and 2", "[1.0, 0.0]",
+         "drop the repeat"],
+    ),
+    (
+        "a spline whose last waypoint repeats the first",
+        lambda: ClosedSpline([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]),
+        InvalidParameterError,
+        ["waypoints 3 and 0", "the last waypoint must not repeat the first"],
+    ),
+    (
+        "an unknown discretization",
+        lambda: FalconDynamics(FALCON, method="midpoint"),
+        UnknownNameError,
+        ["unknown discretization method 'midpoint'", "euler, rk4"],
+    ),
+    ("an OCP horizon of 0", lambda: _ocp(horizon=0), InvalidParameterError,
+     ["horizon N must be an integer >= 1", "got 0"]),
+    (
+        "a lower bound of +inf",
+        lambda: _ocp(lb=np.array([0.0, np.inf, 0.0, 0.0]), ub=np.inf),
+        InvalidParameterError,
+        ["bounds must admit a finite input", "stage 0, input 1", "lb = inf",
+         "use -inf for no lower bound"],
+    ),
+    (
+        "an upper bound of -inf",
+        lambda: _ocp(lb=-np.inf, ub=-np.inf),
+        InvalidParameterError,
+        ["stage 0, input 0", "ub = -inf", "inf for no upper bound"],
+    ),
+    (
+        "a run's unknown controller",
+        lambda: RunConfig(controller="lqr"),
+        UnknownNameError,
+        ["unknown controller 'lqr'", "bsc, nmpc, dmpc, mdmpc, rdmpc"],
+    ),
+    (
+        "a run's unknown contraction form",
+        lambda: RunConfig(controller="mdmpc", contraction="sideways"),
+        UnknownNameError,
+        ["unknown contraction form 'sideways'", "paper"],
     ),
 ]
 
