@@ -74,6 +74,9 @@ def test_a_qpsolvers_backends_message_names_the_solver_and_the_outcome(name):
                 else "no solution found")
     assert unbounded.status is QPStatus.FAILED
     assert unbounded.message == f"{backend.solver}: {expected}"
+    # a failed solve counts its iterations wherever the solver reports them (not all do)
+    assert (unbounded.iterations is None) == (solved.iterations is None), (
+        solved.iterations, unbounded.iterations)
 
 
 @pytest.mark.parametrize("name", available_backends())

@@ -1,5 +1,7 @@
 """Properties that catch single-line bugs (issue 20): the plant, the law's gains, the search."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -137,11 +139,13 @@ def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path
     result = simulate(_unit_mass, Hold(), _Origin(), [1.0, 0.0], 200, 0.1, channels=channels)
     np.testing.assert_allclose(result.position_error(), np.abs(result.x[:, 0]))
     assert result.final_error(1.0) < 0.05
-    write_result(result, tmp_path, plots=True)
+    write_result(result, tmp_path)  # with its plots, by default
     header = (tmp_path / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header == trajectory_columns(channels)
     assert header[:7] == ["t", "p", "v", "p_d", "F", "left", "right"]
     assert summarize(result)["converged"] and (tmp_path / "thrusts.png").exists()
+    # a result that records no dt (one built by hand) takes it from its time grid
+    assert summarize(dataclasses.replace(result, meta={}))["dt"] == pytest.approx(0.1)
 
 
 def test_a_run_interrupted_at_its_first_step_still_writes_its_files(tmp_path):

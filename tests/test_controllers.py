@@ -424,6 +424,7 @@ def test_a_run_config_reaches_every_solver_of_the_controller_it_builds(controlle
     config = RunConfig(controller=controller, horizon=7, backend=backend,
                        formulation=formulation, hessian=hessian, **distributed, **budget)
     ctrl = build_controller(config, FalconVehicle(), reference, Backstepping(reference))
+    assert type(ctrl).__name__.lower() == controller  # rDMPC is an mDMPC, not the reverse
     solvers = [ctrl.solver] if controller == "nmpc" else [p.solver for p in ctrl.problems(7)]
     assert [(s.backend.name, s.formulation, s.hessian, s.ocp.horizon) for s in solvers] == (
         [(backend, formulation, hessian, 7)] * len(solvers))
@@ -448,6 +449,10 @@ def test_a_summary_gives_each_step_extras_range_and_mean():
         assert by_name["solve_ms_mean"] == pytest.approx(np.mean([s.solve_ms for s in subs]))
         assert by_name["sqp_iter_mean"] == pytest.approx(np.mean([s.sqp_iter for s in subs]))
         assert by_name["qp_iter_mean"] == pytest.approx(np.mean([s.qp_iter for s in subs]))
+        assert by_name["solve_ms_median"] == pytest.approx(np.median([s.solve_ms for s in subs]))
+        assert by_name["flops_measured_mean"] == pytest.approx(
+            np.mean([s.flops_measured for s in subs]))
+        assert by_name["relaxed"] == sum(s.relaxed for s in subs)
     for key in keys:
         values = [s.extra[key] for s in result.stats]
         assert (summary[f"{key}_min"], summary[f"{key}_max"]) == (min(values), max(values))
@@ -468,6 +473,25 @@ def test_a_runs_record_names_the_inputs_that_applied_to_its_controller(controlle
     assert meta["parallel"] == (True if controller == "dmpc" else None)
     assert (meta["time_budget"], meta["apply_late"]) == (
         (0.04, True) if controller == "rdmpc" else (None, None))
+
+
+class RecordingVehicle(FalconVehicle):
+    """The Falcon, noting the settings each run built it with."""
+
+    built: list[dict] = []
+
+    def __init__(self, **settings):
+        RecordingVehicle.built.append(settings)
+        super().__init__(**settings)
+
+
+def test_a_run_builds_its_vehicle_with_its_own_sampling_time_and_discretization():
+    RecordingVehicle.built.clear()
+    config = RunConfig(controller="nmpc", steps=2, horizon=3, dt=0.05, method="rk4",
+                       vehicle="tests.test_controllers:RecordingVehicle")
+    meta = run(config).meta
+    assert RecordingVehicle.built == [{"dt": 0.05, "method": "rk4"}]
+    assert (meta["dt"], meta["method"], meta["vehicle"]) == (0.05, "rk4", config.vehicle)
 
 
 @pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "mdmpc", "rdmpc"])

@@ -48,6 +48,15 @@ def test_eight_heading_is_unwrapped_through_pi():
     assert np.max(np.abs(np.diff(psi))) < 0.05  # ... without jumps
 
 
+def test_the_heading_reference_is_continuous_from_t_0_on_a_circle_that_turns_fast():
+    # built here, not at collection, so that a mutation tool pairs the calls with this test
+    circle = Circle(radius=0.2, rate=4.0)  # 0.8 m/s; over half a turn in its first second
+    reference = FalconReference(circle, FALCON, duration=2.0)
+    t = np.linspace(0.0, 2.0, 2001)
+    # counter-clockwise from (R, 0): heading +y at t = 0, then turning at the circle's rate
+    np.testing.assert_allclose(reference.states(t)[:, 2], np.pi / 2 + 4.0 * t, atol=1e-9)
+
+
 @pytest.mark.parametrize("traj", TRAJECTORIES, ids=lambda t: t.name)
 def test_reference_thrust_reproduces_reference_acceleration(traj):
     ref = FalconReference(traj, FALCON, duration=40.0)

@@ -388,6 +388,20 @@ def test_a_model_whose_jacobians_turn_nan_ends_the_python_loop_with_a_status(bad
 
 
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_an_rti_prepared_on_a_non_finite_model_feeds_back_its_guess_as_a_failed_qp(formulation):
+    ocp, x0, x_ref = falcon_instance("eight", 5, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    model = _AlteredJacobians(ocp.dynamics, lambda call, A, B: (np.full_like(A, np.nan), B))
+    sick = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
+    U0 = np.tile([20.0, -20.0, 10.0, 0.0], (5, 1))
+    solver = SQPSolver(sick, settings=TIGHT, formulation=formulation)
+    solver.prepare(x0, x_ref, U0=U0)
+    r = solver.feedback(x0)
+    assert r.status is SQPStatus.QP_FAILED and r.message == "RTI QP failed: model not finite"
+    np.testing.assert_array_equal(r.U, U0)  # the prepared guess, untouched
+    assert r.qp_iterations == [0]
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
 def test_the_python_loop_returns_the_states_of_its_inputs(formulation):
     ocp, x0, x_ref = falcon_instance("eight", 12, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
     r = SQPSolver(ocp, settings=TIGHT, formulation=formulation, compiled=False).solve(x0, x_ref)
@@ -537,3 +551,18 @@ def test_a_fixed_input_and_a_bound_in_name_only_leave_the_inputs_unscaled(compil
     assert np.all(runs["fixed"].U[:, 1] < 499.0)
     # to 0.05 N: the SQP's stopping test is in the scaled inputs, which thruster 1 left
     np.testing.assert_allclose(runs["loose"].U, runs["fixed"].U, atol=0.05)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_unchecked_integer_and_fortran_order_arrays_solve_as_their_float_copies(compiled):
+    # check=False skips validation, not the kernels' own conversion: raw memory read as
+    # float64 in C order would turn these into other numbers
+    ocp, _, x_ref = falcon_instance("sine", 5, 0.0)
+    x0 = np.array([1, 0, 0, 0, 0, 0])  # int64
+    U0 = np.asfortranarray(np.tile([10, -10, 5, 0], (5, 1)))  # int64, Fortran order
+    plain = SQPSolver(ocp, settings=TIGHT, compiled=compiled).solve(
+        x0.astype(float), x_ref, U0=U0.astype(float))
+    odd = SQPSolver(ocp, settings=TIGHT, compiled=compiled).solve(
+        x0, np.asfortranarray(x_ref), U0=U0, check=False)
+    assert plain.status.converged and x_ref.flags.c_contiguous
+    np.testing.assert_array_equal(odd.U, plain.U)
