@@ -26,7 +26,7 @@ from numba import njit
 
 from .errors import BackendError
 from .qp.base import QPSolution, stationarity
-from .qp.osqp_native import OSQP_INFINITY, OSQPSettings, osqp_solution
+from .qp.osqp_native import OSQP_INFINITY, OSQPSettings, osqp_solution, update
 
 
 @njit(cache=True, nogil=True)
@@ -86,6 +86,17 @@ def sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale):
         pos += 1
     return J, grad, q, values
 
+
+
+@njit(cache=True, nogil=True)
+def _sparse_terms_entry(X, A, B, U, X_ref, U_ref, W, R, scale):
+    """:func:`sparse_terms` for Python callers, as an entry point of its own.
+
+    The compiled kernels' caches embed :func:`sparse_terms` with its environment symbol;
+    loaded before its own cache, they left that cache's environment unset, and the call
+    failed (SystemError, "descr is NULL") in a process that ran the compiled path first.
+    """
+    return sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale)
 
 class SparseStructure:
     """Fixed sparsity of the multiple-shooting QP for one (N, nx, nu, n_general)."""
@@ -176,7 +187,7 @@ class SparseQP:
     def terms(self, X, A, B, U, x_ref, u_ref, params):
         """``(J, gradient in U, (q, constraint values))`` by :func:`sparse_terms`."""
         st = self.structure
-        J, grad, q, values = sparse_terms(X, A, B, U, x_ref, u_ref, st.W, st.R, st.scale)
+        J, grad, q, values = _sparse_terms_entry(X, A, B, U, x_ref, u_ref, st.W, st.R, st.scale)
         return J, grad, (q, values)
 
     def sensitivity(self, A, B) -> np.ndarray:
@@ -202,7 +213,9 @@ class SparseQP:
         try:
             t0 = time.perf_counter()
             solver = self._solver or self._setup()
-            solver.update(q=q, l=lower, u=upper, Ax=Ax)
+            refused = update(solver, q, lower, upper, None, Ax)
+            if refused is not None:
+                return refused
             solver.warm_start(x=self._zeros[0], y=self._zeros[1] if self._y is None else self._y)
             t1 = time.perf_counter()
             result = solver.solve(raise_error=False)

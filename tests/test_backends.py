@@ -238,3 +238,52 @@ def test_a_clarabel_exception_is_a_backend_error_that_says_so():
     with pytest.raises(BackendError) as exc:  # q one entry too long: Clarabel's own error
         ClarabelBackend().solve(np.eye(2), np.zeros(3), -np.ones(2), np.ones(2), None, None)
     assert str(exc.value).startswith("Clarabel failed: ") and len(str(exc.value)) > 17
+
+
+@pytest.mark.parametrize("name", available_backends())
+def test_crossed_bounds_or_a_nonconvex_qp_never_get_the_previous_qps_answer(name):
+    """osqp's wrapper dropped the exit code of a refused update, and the old QP answered.
+
+    Crossed bounds admit no point at all (one of them beside an infinite bound).
+    H = diag(-1, 1) with q = (0, 2) is not convex; a solver may still stop at one of its
+    KKT points, all of which have x2 = -1, while the previous QP's answer is (-1, 1).
+    """
+    from sqpmpc.errors import BackendError
+
+    good = (np.eye(2), np.array([1.0, -1.0]), -np.ones(2), np.ones(2), None, None)
+    crossed = (np.eye(2), np.zeros(2), np.array([1.0, -np.inf]), np.array([-1.0, np.inf]),
+               None, None)
+    nonconvex = (np.diag([-1.0, 1.0]), np.array([0.0, 2.0]), -np.ones(2), np.ones(2), None,
+                 None)
+    for bad in (crossed, nonconvex):
+        for fresh in (True, False):
+            backend = make_backend(name)
+            if not fresh:
+                assert backend.solve(*good).status.usable  # a workspace holding another QP
+            try:
+                solution = backend.solve(*bad)
+            except BackendError:  # a solver may refuse such data outright: also safe
+                solution = None
+            if solution is not None and solution.status.usable:
+                assert bad is nonconvex and abs(solution.x[1] + 1.0) < 1e-4, (name, solution)
+            after = backend.solve(*good)
+            assert after.status.usable, (name, after.message)
+            np.testing.assert_allclose(after.x, [-1.0, 1.0], atol=1e-4)
+
+
+def test_osqps_checked_update_keeps_a_matrix_passed_as_none_and_refuses_bad_data():
+    import osqp
+    import scipy.sparse as sp
+
+    from sqpmpc.qp.osqp_native import update
+
+    solver = osqp.OSQP()
+    solver.setup(P=sp.csc_matrix(2.0 * np.eye(2)), q=np.zeros(2), A=sp.csc_matrix(np.eye(2)),
+                 l=-np.ones(2), u=np.ones(2), verbose=False)
+    assert update(solver, np.array([1.0, -1.0]), -np.ones(2), np.ones(2), None, None) is None
+    np.testing.assert_allclose(solver.solve(raise_error=False).x, [-0.5, 0.5], atol=1e-4)
+    refused = update(solver, np.zeros(2), -np.ones(2), np.ones(2), np.array([-1.0, -1.0]), None)
+    assert refused is not None and refused.status is QPStatus.FAILED
+    assert "not quasi-definite" in refused.message
+    crossed = update(solver, np.zeros(2), np.ones(2), -np.ones(2), None, None)
+    assert crossed is not None and "lower bound above its upper bound" in crossed.message

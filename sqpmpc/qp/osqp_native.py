@@ -93,6 +93,31 @@ def neutral_condensed(n: int, m: int) -> tuple[sp.csc_matrix, sp.csc_matrix, np.
     return P, A, rows.astype(np.int64), cols.astype(np.int64)
 
 
+def update(solver: osqp.OSQP, q, lower, upper, Px, Ax) -> QPSolution | None:
+    """osqp's ``update``, with the exit codes its wrapper drops; a refusal is a failed QP.
+
+    osqp 1.x's ``OSQP.update`` ignores the codes of ``update_data_vec`` and
+    ``update_data_mat``. A refused update (a lower bound above its upper bound; a KKT
+    matrix that is not quasi-definite, as when H is not positive semidefinite) left the
+    previous QP in place, and its solve said "solved". The compiled path checks the same
+    codes. Returns ``None`` when OSQP took the data; ``Px`` or ``Ax`` None keeps that
+    matrix. Bounds are clamped to OSQP_INFINITY, as the wrapper clamps them.
+    """
+    raw = solver._solver  # the extension object: its updates return their exit codes
+    code = raw.update_data_vec(q=q, l=np.maximum(lower, -OSQP_INFINITY),
+                               u=np.minimum(upper, OSQP_INFINITY))
+    if code:
+        return QPSolution(None, None, QPStatus.FAILED, 0,
+                          f"OSQP refused the QP's vectors (exit code {code}): is a lower "
+                          "bound above its upper bound?")
+    code = raw.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+    if code:
+        return QPSolution(None, None, QPStatus.FAILED, 0,
+                          f"OSQP refused the QP's matrices (exit code {code}): its KKT "
+                          "matrix is not quasi-definite (is H positive semidefinite?)")
+    return None
+
+
 def osqp_solution(status_text: str, iterations: int, x: np.ndarray, y: np.ndarray) -> QPSolution:
     """A :class:`QPSolution` from OSQP's status and iterate (copied: OSQP reuses them)."""
     status = _STATUS.get(status_text, QPStatus.FAILED)
@@ -159,8 +184,9 @@ class OSQPBackend:
             t0 = time.perf_counter()
             solver = self._setup(n, m) if self._shape != (n, m) else self._solver
             assert solver is not None
-            # the wrapper clamps l and u to OSQP_INFINITY
-            solver.update(q=q, l=lower, u=upper, Px=H[self._triu], Ax=self._a_data(G, n, m))
+            refused = update(solver, q, lower, upper, H[self._triu], self._a_data(G, n, m))
+            if refused is not None:
+                return refused
             solver.warm_start(x=self._zeros[0] if x0 is None else x0,
                               y=self._zeros[1] if y0 is None else y0)
             t1 = time.perf_counter()

@@ -25,6 +25,20 @@ _TOLERANCE_OPTIONS = ("eps_abs", "tol_gap_abs", "primal_tol", "eps", "tol", "abs
 DEFAULT_EPS = 1e-9
 #: The finite stand-in for an infinite bound, for solvers that need finite bounds.
 BIG_BOUND = 1e20
+#: The largest violation of a bound or row, relative to 1 + |bound|, that an answer may
+#: have and still count as solved (loose beside every solver's own tolerance)
+FEASIBILITY_TOL = 1e-6
+
+
+def _violation(x, lb, ub, G, h) -> float:
+    """The largest violation of ``lb <= x <= ub`` and ``G x <= h``, relative to the bound.
+
+    The bounds are finite (infinite ones at the stand-in), so no ratio is inf / inf.
+    """
+    below = (lb - x) / (1.0 + np.abs(lb))
+    above = (x - ub) / (1.0 + np.abs(ub))
+    rows = np.zeros(0) if G is None else (G @ x - h) / (1.0 + np.abs(h))
+    return float(np.max(np.concatenate([below, above, rows]), initial=0.0))
 
 
 def _iterations(extras) -> int | None:
@@ -85,6 +99,11 @@ class QpsolversBackend:
         if at_stand_in.any():  # the QP is unbounded, not solved
             return QPSolution(None, None, QPStatus.FAILED, _iterations(sol.extras),
                               f"{self.solver}: unbounded (a variable reached +-{BIG_BOUND:g})")
+        violation = _violation(x, lbf, ubf, G, None if h is None else np.minimum(h, BIG_BOUND))
+        if violation > FEASIBILITY_TOL:  # seen: proxqp "solves" crossed bounds at x = 0
+            return QPSolution(None, None, QPStatus.FAILED, _iterations(sol.extras),
+                              f"{self.solver}: its answer violates the constraints by "
+                              f"{violation:.2g} (relative); the QP may be infeasible")
         return QPSolution(x, _duals(sol, G), QPStatus.SOLVED, _iterations(sol.extras),
                           f"{self.solver}: solved")
 
