@@ -125,10 +125,12 @@ class ClosedSpline(PlanarTrajectory):
         pts = np.asarray(waypoints, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
             raise InvalidParameterError(
-                f"waypoints must have shape (n >= 3, 2), got {pts.shape}"
-            )
+                f"waypoints must have shape (n >= 3, 2), got {pts.shape}; pass at least three "
+                "(x, y) points in metres")
         if not np.all(np.isfinite(pts)):
-            raise NonFiniteError("waypoints contain NaN or inf")
+            k = int(np.argmax(~np.isfinite(pts).all(axis=1)))
+            raise NonFiniteError(f"waypoints must be finite, but waypoint {k} is "
+                                 f"{pts[k].tolist()}; pass (x, y) points in metres")
         if not (np.isfinite(speed) and speed > 0):
             raise InvalidParameterError(f"speed must be positive (m/s), got {speed!r}")
         closed = np.vstack([pts, pts[:1]])

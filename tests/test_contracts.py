@@ -1,6 +1,7 @@
 """Properties that catch single-line bugs (issue 20): the plant, the law's gains, the search."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -146,6 +147,13 @@ def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path
     assert summarize(result)["converged"] and (tmp_path / "thrusts.png").exists()
     # a result that records no dt (one built by hand) takes it from its time grid
     assert summarize(dataclasses.replace(result, meta={}))["dt"] == pytest.approx(0.1)
+    # numpy values in the record are plain JSON: an integer, a list, NaN as null
+    tagged = dataclasses.replace(result, meta={**result.meta, "seed": np.int64(3),
+                                               "x0": np.array([1.0, np.nan])})
+    write_result(tagged, tmp_path / "tagged", plots=False)
+    on_disk = json.loads((tmp_path / "tagged" / "summary.json").read_text())
+    assert on_disk["seed"] == 3 and type(on_disk["seed"]) is int
+    assert on_disk["x0"] == [1.0, None]
 
 
 def test_a_run_interrupted_at_its_first_step_still_writes_its_files(tmp_path):
@@ -190,6 +198,53 @@ def test_a_command_clipped_by_more_than_rounding_is_marked_and_a_fallback_keeps_
     assert safe.command(np.array([500.0 + PRECLIP_TOL / 2, 0, 0, 0]), ok).stats.status == "ok"
     failed = StepStats(status="fallback:qp_failed", solve_ms=1.0)
     assert safe.command(np.array([600.0, 0, 0, 0]), failed).stats.status == "fallback:qp_failed"
+
+
+@pytest.mark.parametrize("law", [None, "nan"])
+def test_the_auxiliary_thrust_without_a_finite_law_is_zero(law):
+    from models.falcon import FalconVehicle
+    from sqpmpc.controllers.base import SafeCommand
+
+    class NaNLaw:
+        def law(self, t, x):
+            return np.full(3, np.nan)
+
+    safe = SafeCommand(FalconVehicle(), None if law is None else NaNLaw())
+    np.testing.assert_array_equal(safe.auxiliary(0.0, np.zeros(6)), np.zeros(4))
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    finite = SafeCommand(FalconVehicle(), Backstepping(reference)).auxiliary(0.0, np.zeros(6))
+    assert np.isfinite(finite).all() and np.abs(finite).max() > 1.0  # B+ h(x) of a real law
+
+
+def test_the_falcon_allocation_is_the_pseudo_inverse_of_its_thruster_matrix():
+    from models.falcon import B, FalconVehicle, allocate, generalize
+
+    tau = np.array([[100.0, -50.0, 20.0], [0.0, 30.0, -10.0]])  # rows of (X, Y, N)
+    thrusts = allocate(tau)
+    np.testing.assert_allclose(generalize(thrusts), tau, atol=1e-9)  # B B+ = I (rank 3)
+    # the least-norm thrusts: orthogonal to B's null space
+    null = np.linalg.svd(B)[2][-1]
+    np.testing.assert_allclose(thrusts @ null, 0.0, atol=1e-9)
+    vehicle = FalconVehicle()
+    np.testing.assert_allclose(vehicle.allocate(tau[0]), thrusts[0], rtol=1e-12)
+    np.testing.assert_allclose(vehicle.generalize(thrusts[0]), tau[0], atol=1e-9)
+
+
+def test_an_interrupted_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    import os
+
+    from experiments.results import atomic_write
+
+    path = tmp_path / "summary.json"
+    atomic_write(path, "old")
+
+    def interrupted(fd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(path, "new")
+    assert path.read_text() == "old" and list(tmp_path.iterdir()) == [path]
 
 
 def test_a_plant_state_that_turns_non_finite_ends_the_run_with_that_step_recorded():

@@ -74,8 +74,10 @@ def test_rerun_skips_finished_runs_and_runs_only_the_new_ones(tmp_path):
     again = sweep(SMALL, tmp_path, workers=1, plots=False)
     assert len(_lines(tmp_path)) == 4 and len(again) == 4
     bigger = SweepDesign(**{**SMALL.__dict__, "seeds": 3})
-    rows = sweep(bigger, tmp_path, workers=1, plots=False)
+    ticks: list[int] = []
+    rows = sweep(bigger, tmp_path, workers=1, plots=False, progress=ticks.append)
     assert len(_lines(tmp_path)) == 6 and len(rows) == 6
+    assert ticks == [4, 1, 1]  # the finished runs at once, then each new one
 
 
 def test_a_torn_last_line_is_ignored_and_that_run_redone(tmp_path):
@@ -344,3 +346,26 @@ def test_a_run_whose_plant_state_overflows_is_a_row_marked_interrupted():
     spec = SweepRun("bsc", "sine", 0, 0.0, 1e300, "", 0, (0.0,) * 6, 20)
     row = execute(spec)
     assert not row["error"] and row["interrupted"] and not row["converged"]
+
+
+def test_without_pyarrow_auto_writes_csv_and_parquet_says_what_to_install(tmp_path, monkeypatch):
+    import sys
+
+    from experiments.sweep import write_table
+
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
+    rows = [{"run_id": "a", "final_error": 0.01}, {"run_id": "b", "final_error": 0.02}]
+    assert write_table(rows, tmp_path) == tmp_path / "results.csv"
+    assert (tmp_path / "results.csv").read_text().splitlines()[1:] == ["a,0.01", "b,0.02"]
+    with pytest.raises(InvalidParameterError) as exc:
+        write_table(rows, tmp_path, fmt="parquet")
+    assert "parquet output needs pyarrow" in str(exc.value) and "--format csv" in str(exc.value)
+
+
+def test_rows_hold_numpy_scalars_as_plain_json_numbers():
+    from experiments.sweep import _json_default
+
+    row = {"a": np.float32(0.5), "b": np.int64(3), "c": np.bool_(True)}
+    assert json.loads(json.dumps(row, default=_json_default)) == {"a": 0.5, "b": 3, "c": True}
+    with pytest.raises(TypeError, match="cannot serialize object"):
+        json.dumps({"d": object()}, default=_json_default)

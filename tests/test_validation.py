@@ -51,6 +51,21 @@ def _controllers():
     ]
 
 
+class _NaNTrajectory(Sinusoid):
+    name = "nan-after-5s"
+
+    def derivatives(self, t):
+        D = super().derivatives(t)
+        D[:, np.asarray(t) > 5.0] = np.nan
+        return D
+
+
+def _prepared() -> SQPSolver:
+    solver = SQPSolver(_ocp())
+    solver.prepare(np.zeros(6), np.zeros((6, 6)))
+    return solver
+
+
 # (what is wrong, the call, the error class, fragments: what was given and how to fix it)
 API_CASES = [
     ("N < 1", lambda: NMPC(VEHICLE, REFERENCE, horizon=0), InvalidParameterError,
@@ -414,6 +429,122 @@ API_CASES = [
         lambda: RunConfig(controller="mdmpc", contraction="sideways"),
         UnknownNameError,
         ["unknown contraction form 'sideways'", "paper"],
+    ),
+    (
+        "RTI asked of a distributed controller",
+        lambda: RunConfig(controller="dmpc", rti=True),
+        InvalidParameterError,
+        ["--rti applies to nmpc", "got controller 'dmpc'", "drop --rti or use nmpc"],
+    ),
+    (
+        "the exact Hessian of the RK4 model",
+        lambda: FalconDynamics(FALCON, method="rk4").stage_hessians(
+            np.zeros(6), np.zeros((3, 3)), np.zeros((3, 9)), np.zeros((3, 6))),
+        InvalidParameterError,
+        ["implemented for the explicit Euler step", "got method 'rk4'"],
+    ),
+    (
+        "a trajectory that turns NaN",
+        lambda: FalconReference(_NaNTrajectory(), FALCON, duration=20.0),
+        NonFiniteError,
+        ["trajectory 'nan-after-5s' gives NaN or inf on [0, 20.0] s"],
+    ),
+    (
+        "a spline through two waypoints",
+        lambda: ClosedSpline([[0.0, 0.0], [1.0, 0.0]]),
+        InvalidParameterError,
+        ["waypoints must have shape (n >= 3, 2)", "got (2, 2)", "at least three"],
+    ),
+    (
+        "a spline through a NaN waypoint",
+        lambda: ClosedSpline([[0.0, 0.0], [1.0, np.nan], [0.0, 1.0]]),
+        NonFiniteError,
+        ["waypoints must be finite", "waypoint 1 is [1.0, nan]"],
+    ),
+    (
+        "a sweep's unknown contraction form",
+        lambda: __import__("experiments.sweep", fromlist=["SweepDesign"]).SweepDesign(
+            contraction="sideways"),
+        UnknownNameError,
+        ["unknown contraction form 'sideways'", "sampled, paper"],
+    ),
+    (
+        "rDMPC's alpha of 1",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, alpha=1.0),
+        InvalidParameterError,
+        ["alpha must be in [0, 1)", "got 1.0"],
+    ),
+    (
+        "rDMPC's shortest horizon beyond its horizon",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, horizon=5, min_horizon=9),
+        InvalidParameterError,
+        ["min_horizon (9) must not exceed the horizon N (5)"],
+    ),
+    (
+        "an OCP over something that is not a model",
+        lambda: _ocp(dynamics="falcon"),
+        InvalidParameterError,
+        ["dynamics must provide nx, nu, n_params, rollout and linearize", "got 'falcon'"],
+    ),
+    (
+        "an OCP with rows solved without them",
+        lambda: SQPSolver(_ocp(n_general=2)).solve(np.zeros(6), np.zeros((6, 6))),
+        DimensionError,
+        ["this OCP has n_general = 2 rows", "pass G and g"],
+    ),
+    (
+        "a Clarabel tolerance of 0",
+        lambda: make_backend("clarabel", tol_feas=0.0),
+        InvalidParameterError,
+        ["Clarabel tol_feas must be positive", "got 0.0"],
+    ),
+    (
+        "an OSQP iteration cap of 0",
+        lambda: make_backend("osqp", max_iter=0),
+        InvalidParameterError,
+        ["OSQP max_iter must be an integer >= 1", "got 0"],
+    ),
+    (
+        "a backtracking factor of 1",
+        lambda: SQPSettings(backtrack=1.0),
+        InvalidParameterError,
+        ["backtrack must be in (0, 1)", "got 1.0"],
+    ),
+    (
+        "an Armijo constant of 0.5",
+        lambda: SQPSettings(armijo=0.5),
+        InvalidParameterError,
+        ["armijo must be below 0.5", "got 0.5"],
+    ),
+    (
+        "an unknown SQP Hessian",
+        lambda: SQPSolver(_ocp(), hessian="bfgs"),
+        UnknownNameError,
+        ["unknown Hessian 'bfgs'", "gauss-newton, exact"],
+    ),
+    (
+        "compiled neither auto, True nor False",
+        lambda: SQPSolver(_ocp(), compiled="yes"),
+        InvalidParameterError,
+        ["compiled must be 'auto', True or False", "got 'yes'"],
+    ),
+    (
+        "an initial state that is not numeric",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), U0=[["a"] * 4] * 5),
+        DimensionError,
+        ["U0 must be numeric"],
+    ),
+    (
+        "RTI feedback at a state of the wrong shape",
+        lambda: _prepared().feedback(np.zeros(5)),
+        DimensionError,
+        ["x0 must have shape (6,)", "got (5,)"],
+    ),
+    (
+        "a weight given as one number that is negative",
+        lambda: _ocp(Q=-1.0),
+        InvalidParameterError,
+        ["Q must be positive semidefinite", "-1"],
     ),
 ]
 
