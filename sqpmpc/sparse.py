@@ -92,9 +92,10 @@ def sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale):
 def _sparse_terms_entry(X, A, B, U, X_ref, U_ref, W, R, scale):
     """:func:`sparse_terms` for Python callers, as an entry point of its own.
 
-    The compiled kernels' caches embed :func:`sparse_terms` with its environment symbol;
-    loaded before its own cache, they left that cache's environment unset, and the call
-    failed (SystemError, "descr is NULL") in a process that ran the compiled path first.
+    The compiled kernels' caches embed :func:`sparse_terms` under its own environment
+    symbol. With a warm cache, a process that ran the compiled path first then failed to
+    call it (SystemError, "descr is NULL": its environment unset). Not reproduced from a
+    clean cache in two sessions; this entry point shares its symbol with nothing.
     """
     return sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale)
 
