@@ -441,7 +441,8 @@ API_CASES = [
         lambda: FalconDynamics(FALCON, method="rk4").stage_hessians(
             np.zeros(6), np.zeros((3, 3)), np.zeros((3, 9)), np.zeros((3, 6))),
         InvalidParameterError,
-        ["implemented for the explicit Euler step", "got method 'rk4'"],
+        ["implemented for the explicit Euler step", "got method 'rk4'",
+         "use method='euler' for the exact Hessian"],
     ),
     (
         "a trajectory that turns NaN",
@@ -532,7 +533,7 @@ API_CASES = [
         "an initial state that is not numeric",
         lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), U0=[["a"] * 4] * 5),
         DimensionError,
-        ["U0 must be numeric"],
+        ["U0 must be numeric", "not strings or objects"],
     ),
     (
         "RTI feedback at a state of the wrong shape",
@@ -545,6 +546,31 @@ API_CASES = [
         lambda: _ocp(Q=-1.0),
         InvalidParameterError,
         ["Q must be positive semidefinite", "-1"],
+    ),
+    (
+        "rDMPC's horizon step Delta i_2 of 0",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, delta_i2=0),
+        InvalidParameterError,
+        ["Delta i_2 must be an integer >= 1", "got 0"],
+    ),
+    (
+        "rows of the wrong shape",
+        lambda: SQPSolver(_ocp(n_general=2)).solve(np.zeros(6), np.zeros((6, 6)),
+                                                   G=np.ones((2, 19)), g=np.ones(2)),
+        DimensionError,
+        ["G must have shape (2, 20)", "(2, 19)"],
+    ),
+    (
+        "an RTI preparation at a NaN state",
+        lambda: SQPSolver(_ocp()).prepare(np.full(6, np.nan), np.zeros((6, 6))),
+        NonFiniteError,
+        ["x0 must be finite"],
+    ),
+    (
+        "a model rolled out with parameters for too few stages",
+        lambda: DYN.rollout(np.zeros(6), np.zeros((5, 4)), np.zeros((3, 9))),
+        DimensionError,
+        ["(N, 9) = ((6,), (5, 4), (5, 9)) for this model", "got ((6,), (5, 4), (3, 9))"],
     ),
 ]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sqpmpc.dynamics import CompiledKernels
-from sqpmpc.errors import InvalidParameterError, unknown_name
+from sqpmpc.errors import DimensionError, InvalidParameterError, unknown_name
 
 from . import ckernels, kernels
 from .parameters import FALCON, FalconParameters
@@ -71,13 +71,25 @@ class FalconDynamics:
         self._method = METHODS[method]
         self._kernels: CompiledKernels | None = None
 
+    def _check_shapes(self, x0, U, params) -> None:
+        """numba does not check bounds: a wrong shape would read past an array."""
+        N = np.shape(U)[0] if np.ndim(U) == 2 else -1
+        expected = ((self.nx,), (N, self.nu), (N, self.n_params))
+        given = (np.shape(x0), np.shape(U), np.shape(params))
+        if N < 0 or given != expected:
+            raise DimensionError(f"x0, U and params must have shapes (nx,), (N, nu) and "
+                                 f"(N, {self.n_params}) = {expected} for this model, got "
+                                 f"{given}")
+
     def rollout(self, x0: np.ndarray, U: np.ndarray, params: np.ndarray) -> np.ndarray:
         """Predicted states ``(N + 1, nx)``."""
+        self._check_shapes(x0, U, params)
         return kernels.rollout(x0, U, params, self.theta, self.dt, self._method,
                                self.states, self.input_map)
 
     def linearize(self, x0: np.ndarray, U: np.ndarray, params: np.ndarray):
         """Predicted states and the stage Jacobians ``A (N, nx, nx)``, ``B (N, nx, nu)``."""
+        self._check_shapes(x0, U, params)
         return kernels.linearize(x0, U, params, self.theta, self.dt, self._method,
                                  self.states, self.input_map)
 
