@@ -571,7 +571,7 @@ class SQPSolver:
         ocp = self.ocp
         d = self._for_kernels(d)
         if self._compiled is not None:
-            ok, J, sensitivity = self._compiled.prepare(
+            ok, _, sensitivity = self._compiled.prepare(
                 d.x0, d.U, d.params, d.x_ref, d.u_ref, self._W, self._R, ocp.lb, ocp.ub, d.G,
                 d.g, self.scale)
             model = grad = None
@@ -581,7 +581,7 @@ class SQPSolver:
             J, grad, model = self._qp.terms(X, A, B, d.U, d.x_ref, d.u_ref, d.params)
             sensitivity = self._qp.sensitivity(A, B)
             ok = bool(np.isfinite(J) and _finite(model) and np.isfinite(grad).all())
-        self._rti = {"data": d, "J": J, "grad": grad, "model": model, "ok": ok,
+        self._rti = {"data": d, "grad": grad, "model": model, "ok": ok,
                      "sensitivity": sensitivity}
         return time.perf_counter() - t_start
 
