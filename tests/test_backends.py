@@ -10,6 +10,7 @@ from sqpmpc.qp import (
     ClarabelBackend,
     DAQPBackend,
     OSQPBackend,
+    OSQPSettings,
     QPStatus,
     available_backends,
     make_backend,
@@ -114,7 +115,6 @@ def _linearized_falcon(horizon=6):
 def test_both_formulations_answer_the_same_qp_through_one_interface():
     """The condensed and the sparse QP give one step, one set of duals and one RTI shift."""
     from sqpmpc.iteration_qp import CondensedQP
-    from sqpmpc.qp import OSQPSettings
     from sqpmpc.sparse import SparseQP, SparseStructure
 
     ocp, U, x_ref, params, X, A, B = _linearized_falcon()
@@ -287,3 +287,22 @@ def test_osqps_checked_update_keeps_a_matrix_passed_as_none_and_refuses_bad_data
     assert "not quasi-definite" in refused.message
     crossed = update(solver, np.zeros(2), np.ones(2), -np.ones(2), None, None)
     assert crossed is not None and "lower bound above its upper bound" in crossed.message
+
+
+@pytest.mark.parametrize("name", ["clarabel", "daqp"])
+def test_native_backends_give_osqps_multipliers_on_active_lower_upper_and_row_constraints(name):
+    """min 1/2 |x|^2 + q x in a box and below a row: x1, x2 and x3 each on another side.
+
+    x1 is at its lower bound, x2 at its upper one, x3 on the row. The multipliers follow
+    OSQP's sign: positive on an active upper side.
+    """
+    H, q = np.eye(3), np.array([3.0, -3.0, -2.0])
+    lb, ub = -np.ones(3), np.ones(3)
+    G, h = np.array([[0.0, 0.0, 1.0]]), np.array([0.5])
+    reference = OSQPBackend(OSQPSettings(eps_abs=1e-10, eps_rel=1e-10, polishing=True)).solve(
+        H, q, lb, ub, G, h)
+    np.testing.assert_allclose(reference.x, [-1.0, 1.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(reference.y, [-2.0, 2.0, 0.0, 1.5], atol=1e-6)  # H x + q + y = 0
+    solution = make_backend(name).solve(H, q, lb, ub, G, h)
+    np.testing.assert_allclose(solution.x, reference.x, atol=1e-6)
+    np.testing.assert_allclose(solution.y, reference.y, atol=1e-6)

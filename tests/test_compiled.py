@@ -164,8 +164,12 @@ def test_rti_compiled_and_python_agree(formulation):
         solver = SQPSolver(ocp, _tight(), formulation=formulation, compiled=compiled)
         assert solver.compiled is compiled
         solver.prepare(x0, x_ref, U0=U)
-        results.append(solver.feedback(x0 + 0.01).U)
-    np.testing.assert_allclose(*results, atol=1e-3)
+        results.append(solver.feedback(x0 + 0.01))
+    np.testing.assert_allclose(results[0].U, results[1].U, atol=1e-3)
+    # the feedback QP's multipliers, in the condensed QP's terms on both paths
+    assert results[0].duals is not None and results[1].duals is not None
+    np.testing.assert_allclose(results[0].duals, results[1].duals,
+                               atol=1e-3 * np.abs(results[0].duals).max())
 
 
 def test_rti_nmpc_tracks_like_full_sqp():
@@ -336,8 +340,9 @@ def test_a_long_first_compilation_is_announced_once_unless_quiet(announce, monke
     SQPSettings(warn=False),  # converged
     SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False),  # a stalled cut step
     SQPSettings(max_iter=2, warn=False),  # the iteration limit
-    SQPSettings(step_tol=0.3, warn=False),  # a QP step below step_tol
-], ids=["converged", "stalled", "limit", "small-step"])
+    SQPSettings(step_tol=0.3, warn=False),  # a step below step_tol after the line search
+    SQPSettings(kkt_tol=1e-14, step_tol=1e-3, warn=False),  # a QP's step below step_tol
+], ids=["converged", "stalled", "limit", "small-step", "small-qp-step"])
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
 def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, formulation):
     reference = FalconReference(trajectory_by_name("eight"), FALCON, 20.0)

@@ -145,6 +145,8 @@ def test_the_closed_loop_and_its_files_take_any_vehicle_by_its_channels(tmp_path
     assert header == trajectory_columns(channels)
     assert header[:7] == ["t", "p", "v", "p_d", "F", "left", "right"]
     assert summarize(result)["converged"] and (tmp_path / "thrusts.png").exists()
+    # the largest force of each channel over the run
+    assert summarize(result)["max_abs_force"] == pytest.approx(np.abs(result.tau).max(axis=0))
     # a result that records no dt (one built by hand) takes it from its time grid
     assert summarize(dataclasses.replace(result, meta={}))["dt"] == pytest.approx(0.1)
     # numpy values in the record are plain JSON: an integer, a list, NaN as null

@@ -1,5 +1,7 @@
 """The four MPC controllers in closed loop (issue 4)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,7 @@ from experiments.results import CONVERGED_TOL, summarize
 from experiments.runs import RunConfig, build_controller, run
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, kernels, step
 from models.trajectories import trajectory_by_name
-from sqpmpc.controllers import DMPC, RDMPC
+from sqpmpc.controllers import DMPC, NMPC, RDMPC
 from sqpmpc.controllers.base import PRECLIP_TOL, shift
 from sqpmpc.errors import InvalidParameterError
 from sqpmpc.qp import OSQPBackend
@@ -494,6 +496,35 @@ def test_a_run_builds_its_vehicle_with_its_own_sampling_time_and_discretization(
     assert (meta["dt"], meta["method"], meta["vehicle"]) == (0.05, "rk4", config.vehicle)
 
 
+class HeavyVehicle(FalconVehicle):
+    """The Falcon at twice its mass and yaw inertia: another vehicle's parameters."""
+
+    def __init__(self, **settings):
+        heavy = dataclasses.replace(FALCON, m=2 * FALCON.m, I_z=2 * FALCON.I_z)
+        super().__init__(heavy, **settings)
+
+
+def test_a_runs_law_and_reference_are_its_own_vehicles_and_it_reports_each_step(tmp_path):
+    from experiments.runs import run_and_write
+
+    config = RunConfig(controller="bsc", steps=3, vehicle="tests.test_controllers:HeavyVehicle",
+                       initial_state=(0.05, -0.05, 0.0, 0.0, 0.0, 0.0))
+    ticks: list[int] = []
+    result = run(config, ticks.append)
+    heavy = HeavyVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), heavy.parameters, 5.0,
+                                sample_period=0.1)
+    law = Backstepping(reference, heavy.parameters)
+    x0 = np.asarray(config.initial_state)
+    expected = heavy.generalize(heavy.allocate(law.law(0.0, x0)))
+    assert np.abs(heavy.allocate(law.law(0.0, x0))).max() < heavy.thrust_limit  # unclipped
+    np.testing.assert_allclose(result.tau[0], expected, rtol=1e-10)
+    assert ticks == [1, 1, 1]  # one tick a step
+    ticks.clear()
+    run_and_write(config, tmp_path, plots=False, progress=ticks.append)
+    assert ticks == [1, 1, 1] and (tmp_path / "summary.json").exists()
+
+
 @pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "mdmpc", "rdmpc"])
 def test_a_steps_solve_time_lies_within_the_call_that_made_it(controller):
     import time
@@ -600,3 +631,32 @@ def test_a_run_configs_parallel_choice_reaches_dmpc(parallel):
     ctrl = build_controller(RunConfig(controller="dmpc", parallel=parallel), FalconVehicle(),
                             reference, Backstepping(reference))
     assert ctrl.parallel is parallel
+
+
+def test_a_subproblems_statistics_are_its_solves():
+    from sqpmpc import SQPSolver
+    from sqpmpc.controllers.nmpc import subproblem_stats
+
+    from .problems import falcon_instance
+
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    result = SQPSolver(ocp).solve(x0, x_ref)
+    stats = subproblem_stats("surge", result, 1.5, relaxed=True)
+    assert (stats.name, stats.solve_ms, stats.sqp_iter, stats.qp_iter, stats.sqp_status) == (
+        "surge", 1.5, result.sqp_iterations, sum(result.qp_iterations), result.status.value)
+    assert (stats.flops_measured, stats.flops_a_priori, stats.relaxed) == (
+        result.flops["measured"], result.flops["a_priori"], True)
+    assert result.flops["a_priori"] != result.flops["measured"]  # the two are told apart
+
+
+def test_an_rti_controllers_first_step_is_the_feedback_prepared_at_its_initial_guess():
+    from sqpmpc import SQPSolver
+
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = NMPC(FalconVehicle(), reference, horizon=5, rti=True)
+    x = np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0])
+    guess = ctrl.initial_guess(0.0)  # B+ tau_d along the horizon, not zeros
+    assert np.abs(guess).max() > 1.0
+    twin = SQPSolver(ctrl.solver.ocp, settings=ctrl.solver.settings)
+    twin.prepare(x, reference.states(0.1 * np.arange(6), x), U0=guess)
+    np.testing.assert_allclose(ctrl.command(0.0, x).thrusts, twin.feedback(x).U[0], rtol=1e-12)

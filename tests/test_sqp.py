@@ -566,3 +566,22 @@ def test_unchecked_integer_and_fortran_order_arrays_solve_as_their_float_copies(
         x0, np.asfortranarray(x_ref), U0=U0, check=False)
     assert plain.status.converged and x_ref.flags.c_contiguous
     np.testing.assert_array_equal(odd.U, plain.U)
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_the_python_loops_phases_sum_over_its_iterations(formulation, monkeypatch):
+    """A clock that ticks 1 ms a reading: each phase lasts at least a tick each time it runs."""
+    import itertools
+    import time
+
+    ocp, x0, x_ref = falcon_instance("eight", 8, 3.0, x0=[0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
+    solver = SQPSolver(ocp, settings=TIGHT, formulation=formulation, compiled=False)
+    ticks = itertools.count()
+    monkeypatch.setattr(time, "perf_counter", lambda: next(ticks) * 1e-3)  # s
+    r = solver.solve(x0, x_ref)
+    monkeypatch.undo()
+    n = r.sqp_iterations  # QPs; a line search after each but perhaps the last
+    assert n >= 3, r.message
+    tick = 1e-3 - 1e-12
+    assert r.timings["linearize"] >= n * tick and r.timings["condense"] >= n * tick
+    assert r.timings["qp"] >= n * tick and r.timings["line_search"] >= (n - 1) * tick

@@ -369,3 +369,33 @@ def test_rows_hold_numpy_scalars_as_plain_json_numbers():
     assert json.loads(json.dumps(row, default=_json_default)) == {"a": 0.5, "b": 3, "c": True}
     with pytest.raises(TypeError, match="cannot serialize object"):
         json.dumps({"d": object()}, default=_json_default)
+
+
+def test_a_rows_metrics_are_its_runs_summary_and_an_interrupted_run_is_no_row(monkeypatch):
+    import experiments.sweep as sweep_module
+    from experiments.results import summarize
+    from experiments.sweep import SweepRun, execute
+
+    runs = []
+    real_run = sweep_module.run
+
+    def recorded(config):
+        runs.append(real_run(config))
+        return runs[-1]
+
+    monkeypatch.setattr(sweep_module, "run", recorded)
+    row = execute(SweepRun("nmpc", "sine", 4, 0.1, 0.5, "osqp", 3, (0.1, -0.2, 0, 0, 0, 0), 6))
+    summary = summarize(runs[-1])
+    assert not row["error"]
+    assert (row["position_rmse"], row["max_thrust"], row["clipped_steps"]) == (
+        summary["position_rmse"], summary["max_abs_thrust"], summary["clipped_steps"])
+    assert (row["solve_ms_median"], row["solve_ms_p95"], row["solve_ms_max"]) == (
+        summary["solve_ms"]["median"], summary["solve_ms"]["p95"], summary["solve_ms"]["max"])
+    assert row["fallbacks"] == sum(summary["fallbacks"].values())
+    assert json.loads(row["fallback_reasons"]) == summary["fallbacks"]
+    assert row["relaxed_steps"] == summary["relaxed_steps"] and row["interrupted"] is False
+    # Ctrl-C inside a run: no row (a rerun redoes it), the interrupt goes on up
+    monkeypatch.setattr(sweep_module, "run", lambda config: dataclasses.replace(
+        real_run(config), stop_reason="keyboard_interrupt"))
+    with pytest.raises(KeyboardInterrupt):
+        execute(SweepRun("bsc", "sine", 0, 0.0, 0.0, "", 0, (0.0,) * 6, 3))
