@@ -352,3 +352,19 @@ def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, f
     a, b = (SQPSolver(ocp, settings=settings, formulation=formulation,
                       compiled=compiled).solve(x0, x_ref) for compiled in (True, False))
     assert (a.status, a.message, a.sqp_iterations) == (b.status, b.message, b.sqp_iterations)
+    # and with the last QP's multipliers, in the condensed QP's terms
+    assert a.duals is not None and b.duals is not None
+    np.testing.assert_allclose(a.duals, b.duals, atol=1e-6 * max(1.0, np.abs(a.duals).max()))
+
+
+def test_osqps_c_set_up_refuses_vectors_of_the_wrong_length():
+    import scipy.sparse as sp
+
+    from sqpmpc.errors import DimensionError
+
+    P, A = sp.csc_matrix(np.eye(2)), sp.csc_matrix(np.vstack([np.eye(2), np.ones((1, 2))]))
+    ok = osqp_c.CWorkspace(P, np.zeros(2), A, -np.ones(3), np.ones(3), OSQPSettings())
+    assert (ok.n, ok.m) == (2, 3)
+    for q, lower in ((np.zeros(2), -np.ones(1)), (np.zeros(3), -np.ones(3))):
+        with pytest.raises(DimensionError, match="OSQP's set-up data must be"):
+            osqp_c.CWorkspace(P, q, A, lower, np.ones(3), OSQPSettings())

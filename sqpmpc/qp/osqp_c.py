@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from numba import njit
 
 from ..ccall import c_function
-from ..errors import BackendError
+from ..errors import BackendError, DimensionError
 from .osqp_native import OSQP_INFINITY, OSQPSettings
 
 #: osqp releases whose C structures match the layout below (pinned in pyproject.toml).
@@ -141,6 +141,11 @@ class CWorkspace:
         if api is None:
             raise BackendError(why)
         n, m = P.shape[0], A.shape[0]
+        shapes = (P.shape, A.shape[1], np.shape(q), np.shape(lower), np.shape(upper))
+        if shapes != ((n, n), n, (n,), (m,), (m,)):  # OSQP reads n and m entries, unchecked
+            raise DimensionError(f"OSQP's set-up data must be P (n, n), A (m, n), q (n,), "
+                                 f"l and u (m,): got P {P.shape}, A {A.shape}, q "
+                                 f"{np.shape(q)}, l {np.shape(lower)}, u {np.shape(upper)}")
         c = _Settings()
         api.library.osqp_set_default_settings(ctypes.byref(c))
         c.verbose, c.warm_starting = 0, 1
