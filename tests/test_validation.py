@@ -572,6 +572,12 @@ API_CASES = [
         DimensionError,
         ["(N, 9) = ((6,), (5, 4), (5, 9)) for this model", "got ((6,), (5, 4), (3, 9))"],
     ),
+    (
+        "a solve's iteration limit of 0",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), max_iter=0),
+        InvalidParameterError,
+        ["max_iter must be an integer >= 1", "got 0"],
+    ),
 ]
 
 
@@ -604,3 +610,10 @@ def test_every_controller_rejects_a_bad_measurement(controller, t, x, error, fra
 
 def test_rdmpcs_deadline_may_be_its_whole_budget():
     assert RDMPC(VEHICLE, REFERENCE, law=LAW, deadline_fraction=1.0).deadline_fraction == 1.0
+
+
+def test_a_runs_plant_error_may_be_anything_above_minus_100_up_to_plus_100_percent():
+    for fraction in (-0.999, 0.0, 1.0):  # the ends of (-1, 1]
+        assert RunConfig(plant_error=fraction).plant_error == fraction
+    with pytest.raises(InvalidParameterError, match="above 100% is implausible"):
+        RunConfig(plant_error=1.0 + 1e-9)
