@@ -87,7 +87,6 @@ def sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale):
     return J, grad, q, values
 
 
-
 @njit(cache=True, nogil=True)
 def _sparse_terms_entry(X, A, B, U, X_ref, U_ref, W, R, scale):
     """:func:`sparse_terms` for Python callers, as an entry point of its own.
@@ -98,6 +97,7 @@ def _sparse_terms_entry(X, A, B, U, X_ref, U_ref, W, R, scale):
     clean cache in two sessions; this entry point shares its symbol with nothing.
     """
     return sparse_terms(X, A, B, U, X_ref, U_ref, W, R, scale)
+
 
 class SparseStructure:
     """Fixed sparsity of the multiple-shooting QP for one (N, nx, nu, n_general)."""
