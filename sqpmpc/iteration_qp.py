@@ -117,7 +117,7 @@ class CondensedQP:
 
 
 def choose_formulation(formulation: str, horizon: int, n_inputs: int, backend: QPBackend,
-                       hessian: str = "gauss-newton") -> str:
+                       hessian: str) -> str:
     """``condensed`` or ``sparse`` for this backend; the one check of the pairing.
 
     ``auto`` picks by problem size on native OSQP, and the condensed QP for an exact

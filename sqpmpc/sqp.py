@@ -341,7 +341,6 @@ class SQPSolver:
     def _compiled_path(self, compiled, structure) -> CompiledSQP | None:
         if compiled is False:
             return None
-        reason = ""
         if not isinstance(self.backend, OSQPBackend):
             reason = f"backend {self.backend.name!r} is not native OSQP"
         elif type(self.backend).solve is not OSQPBackend.solve:

@@ -578,6 +578,31 @@ API_CASES = [
         InvalidParameterError,
         ["max_iter must be an integer >= 1", "got 0"],
     ),
+    (
+        "a trajectory class path that does not load",
+        lambda: trajectory_by_name("no_such_module:Path"),
+        InvalidParameterError,
+        ["cannot load the trajectory 'no_such_module:Path'"],
+    ),
+    (
+        "an unknown trajectory",
+        lambda: trajectory_by_name("square"),
+        UnknownNameError,
+        ["unknown trajectory 'square'", "sine, eight, circle, spline"],
+    ),
+    (
+        "an unchecked reference of the wrong shape",
+        lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 5)), check=False),
+        DimensionError,
+        ["x_ref must have shape (6, 6) for this OCP", "got (6, 5)",
+         "pass arrays of the OCP's sizes"],
+    ),
+    (
+        "upper bounds of the wrong shape",
+        lambda: _ocp(ub=np.ones(3)),
+        DimensionError,
+        ["ub must have shape (4,)", "(3,)"],
+    ),
 ]
 
 
@@ -617,3 +642,15 @@ def test_a_runs_plant_error_may_be_anything_above_minus_100_up_to_plus_100_perce
         assert RunConfig(plant_error=fraction).plant_error == fraction
     with pytest.raises(InvalidParameterError, match="above 100% is implausible"):
         RunConfig(plant_error=1.0 + 1e-9)
+
+
+
+def test_an_ocp_keeps_float_weights_and_bounds_in_name_only_warn_of_nothing():
+    import warnings
+
+    ocp = _ocp(Q=np.eye(6, dtype=int), R=np.eye(4, dtype=int), P=np.eye(6, dtype=int))
+    assert {ocp.Q.dtype, ocp.R.dtype, ocp.P.dtype, ocp.stage_weights.dtype} == {np.dtype(float)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # ub - lb overflows here: no RuntimeWarning may escape
+        solver = SQPSolver(_ocp(lb=-1.7e308, ub=1.7e308))
+    np.testing.assert_array_equal(solver.scale, 1.0)  # bounds in name only: unscaled
