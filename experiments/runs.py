@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -211,8 +211,3 @@ def run_and_write(config: RunConfig, out_dir: Path, plots: bool = True, progress
     from .results import write_result
 
     return write_result(run(config, progress), Path(out_dir), plots=plots)
-
-
-def config_dict(config: RunConfig) -> dict:
-    """``config`` as plain data."""
-    return asdict(config)

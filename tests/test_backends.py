@@ -14,6 +14,7 @@ from sqpmpc.qp import (
     QPStatus,
     available_backends,
     make_backend,
+    osqp_c,
 )
 
 
@@ -306,3 +307,63 @@ def test_native_backends_give_osqps_multipliers_on_active_lower_upper_and_row_co
     solution = make_backend(name).solve(H, q, lb, ub, G, h)
     np.testing.assert_allclose(solution.x, reference.x, atol=1e-6)
     np.testing.assert_allclose(solution.y, reference.y, atol=1e-6)
+
+
+def test_a_usable_osqp_status_with_a_non_finite_iterate_is_a_failure():
+    from sqpmpc.qp.osqp_native import osqp_solution
+
+    solved = osqp_solution("solved", 12, np.array([1.0, 2.0]), np.zeros(2))
+    assert solved.status is QPStatus.SOLVED and solved.iterations == 12
+    broken = osqp_solution("solved", 12, np.array([1.0, np.nan]), np.zeros(2))
+    assert broken.status is QPStatus.FAILED and broken.x is None and broken.y is None
+
+
+def test_osqps_own_errors_and_a_sparse_qp_with_crossed_bounds_never_pass_as_solutions():
+    from sqpmpc.errors import BackendError
+    from sqpmpc.sparse import SparseQP, SparseStructure
+
+    with pytest.raises(BackendError, match="OSQP failed: "):  # G one column too wide
+        OSQPBackend().solve(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), np.ones((1, 3)),
+                            np.zeros(1))
+    ocp, U, x_ref, params, X, A, B = _linearized_falcon()
+    N, nu = U.shape
+    W, R = np.ascontiguousarray(ocp.stage_weights), np.ascontiguousarray(ocp.R)
+    sparse = SparseQP(SparseStructure(N, ocp.nx, nu, 0, W, R, np.full(N * nu, 500.0)),
+                      OSQPSettings())
+    _, grad, data = sparse.terms(X, A, B, U, x_ref, np.zeros_like(U), params)
+    upper = np.ones(N * nu)
+    crossed = sparse.solve(data, grad, upper + 1.0, upper, None, None)
+    assert crossed.status is QPStatus.FAILED and crossed.x is None
+    assert "lower bound above its upper bound" in crossed.message
+    assert sparse.solve(data, grad, -upper, upper, None, None).status.usable  # and it recovers
+
+
+@pytest.mark.parametrize("name, module", [("clarabel", "clarabel"), ("daqp", "daqp")])
+def test_a_native_backend_without_its_solver_or_whose_solver_raises_is_a_backend_error(
+        name, module, monkeypatch):
+    import sys
+
+    from sqpmpc.errors import BackendError
+
+    backend = make_backend(name)
+    if name == "daqp":  # Clarabel's own error: test_a_clarabel_exception_is_a_backend_error
+        def boom(*args, **kwargs):
+            raise RuntimeError("boom")
+
+        monkeypatch.setattr(backend._daqp, "solve", boom)
+        with pytest.raises(BackendError, match="DAQP failed: boom"):
+            backend.solve(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), None, None)
+    monkeypatch.setitem(sys.modules, module, None)  # import raises ImportError
+    with pytest.raises(BackendError, match=f"needs {module}: pip install {module}"):
+        make_backend(name)
+
+
+def test_cleaning_up_the_c_solver_is_done_once():
+    import scipy.sparse as sp
+
+    ws = osqp_c.CWorkspace(sp.csc_matrix(np.eye(2)), np.zeros(2), sp.csc_matrix(np.eye(2)),
+                           -np.ones(2), np.ones(2), OSQPSettings())
+    assert ws._finalizer.alive
+    ws.close()
+    assert not ws._finalizer.alive
+    ws.close()  # a second close does nothing

@@ -145,3 +145,13 @@ def test_a_circle_of_any_positive_radius_keeps_its_radius_and_speed(radius, rate
     p, v = Circle(radius=radius, rate=rate).derivatives(np.linspace(0.0, 30.0, 7))[:2]
     np.testing.assert_allclose(np.linalg.norm(p - Circle(radius=radius).center, axis=1), radius)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), radius * abs(rate))
+
+
+def test_a_trajectory_must_give_its_derivatives():
+    from models.trajectories import PlanarTrajectory
+
+    class Unfinished(PlanarTrajectory):
+        name = "unfinished"
+
+    with pytest.raises(NotImplementedError):
+        Unfinished().derivatives(np.zeros(3))

@@ -585,3 +585,27 @@ def test_the_python_loops_phases_sum_over_its_iterations(formulation, monkeypatc
     tick = 1e-3 - 1e-12
     assert r.timings["linearize"] >= n * tick and r.timings["condense"] >= n * tick
     assert r.timings["qp"] >= n * tick and r.timings["line_search"] >= (n - 1) * tick
+
+
+def test_a_backend_that_gives_no_multipliers_still_converges_to_the_optimum():
+    """Without duals the KKT test falls back on the QP's own stationarity, S H S dz."""
+    from sqpmpc.qp import QPSolution
+
+    class NoDuals:
+        name, eps = "no-duals", 1e-9
+
+        def __init__(self):
+            self.inner = OSQPBackend(OSQPSettings(eps_abs=1e-10, eps_rel=1e-10, polishing=True))
+            self.phase_time = self.inner.phase_time
+
+        def solve(self, *args, **kwargs):
+            s = self.inner.solve(*args, **kwargs)
+            return QPSolution(s.x, None, s.status, s.iterations, s.message)
+
+    ocp, x0, x_ref = falcon_instance("eight", 6, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    blind = SQPSolver(ocp, backend=NoDuals(), settings=TIGHT).solve(x0, x_ref)
+    seeing = SQPSolver(ocp, backend=NoDuals().inner, settings=TIGHT,
+                       compiled=False).solve(x0, x_ref)
+    assert blind.duals is None and blind.status.converged, blind.message
+    np.testing.assert_allclose(blind.U, seeing.U, atol=1e-4)  # N, of up to 500
+    assert blind.cost == pytest.approx(seeing.cost, rel=1e-9)

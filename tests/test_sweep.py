@@ -399,3 +399,10 @@ def test_a_rows_metrics_are_its_runs_summary_and_an_interrupted_run_is_no_row(mo
         real_run(config), stop_reason="keyboard_interrupt"))
     with pytest.raises(KeyboardInterrupt):
         execute(SweepRun("bsc", "sine", 0, 0.0, 0.0, "", 0, (0.0,) * 6, 3))
+
+
+def test_an_unknown_results_format_is_refused_before_any_run(tmp_path):
+    with pytest.raises(UnknownNameError, match="unknown results format 'xml'; expected one of: "
+                                               "auto, parquet, csv"):
+        sweep(SMALL, tmp_path, workers=1, fmt="xml", plots=False)
+    assert not (tmp_path / ROWS_FILE).exists()
