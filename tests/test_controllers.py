@@ -660,3 +660,27 @@ def test_an_rti_controllers_first_step_is_the_feedback_prepared_at_its_initial_g
     twin = SQPSolver(ctrl.solver.ocp, settings=ctrl.solver.settings)
     twin.prepare(x, reference.states(0.1 * np.arange(6), x), U0=guess)
     np.testing.assert_allclose(ctrl.command(0.0, x).thrusts, twin.feedback(x).U[0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("contraction", ["sampled", "paper"])
+def test_every_applied_mdmpc_command_meets_its_own_contraction_condition(contraction):
+    from sqpmpc.controllers import MDMPC
+
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    ctrl = MDMPC(vehicle, reference, law=law, horizon=5, contraction=contraction)
+    x, applied = np.array([0.1, -0.05, 0.05, 0.0, 0.0, 0.0]), 0
+    for k in range(6):
+        t = 0.1 * k
+        cmd = ctrl.command(t, x)
+        # a relaxed row is met only as nearly as the force limit allows
+        if cmd.stats.status == "ok" and not any(s.relaxed for s in cmd.stats.subproblems):
+            applied += 1
+            assert ctrl.contracts(t, x, cmd.tau), (k, cmd.tau)
+            # the condition can fail: some push of 300 N or N m away from h(x) breaks it
+            h = law.law(t, x)
+            pushes = [h + s * 300.0 * np.eye(3)[j] for j in range(3) for s in (-1.0, 1.0)]
+            assert not all(ctrl.contracts(t, x, tau) for tau in pushes)
+        x = step(x, cmd.tau)
+    assert applied >= 3
