@@ -684,3 +684,14 @@ def test_every_applied_mdmpc_command_meets_its_own_contraction_condition(contrac
             assert not all(ctrl.contracts(t, x, tau) for tau in pushes)
         x = step(x, cmd.tau)
     assert applied >= 3
+
+
+def test_a_run_configs_rti_and_delayed_neighbours_reach_their_controllers():
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    law = Backstepping(reference)
+    for choice in (True, False):
+        nmpc = build_controller(RunConfig(controller="nmpc", rti=choice), FalconVehicle(),
+                                reference, law)
+        dmpc = build_controller(RunConfig(controller="dmpc", delayed_neighbours=choice),
+                                FalconVehicle(), reference, law)
+        assert (nmpc.rti, dmpc.delayed_neighbours) == (choice, choice)

@@ -609,3 +609,14 @@ def test_a_backend_that_gives_no_multipliers_still_converges_to_the_optimum():
     assert blind.duals is None and blind.status.converged, blind.message
     np.testing.assert_allclose(blind.U, seeing.U, atol=1e-4)  # N, of up to 500
     assert blind.cost == pytest.approx(seeing.cost, rel=1e-9)
+
+
+def test_the_one_call_solve_starts_from_its_initial_guess():
+    ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
+    U0 = np.tile([50.0, -50.0, 20.0, 0.0], (5, 1))  # N
+    one_qp = SQPSettings(max_iter=1, warn=False)
+    called = solve(ocp, x0, x_ref, U0=U0, settings=one_qp)
+    np.testing.assert_array_equal(called.U, SQPSolver(ocp, settings=one_qp).solve(
+        x0, x_ref, U0=U0).U)
+    from_zero = SQPSolver(ocp, settings=one_qp).solve(x0, x_ref)
+    assert np.abs(called.U - from_zero.U).max() > 1e-6  # the guess mattered
