@@ -66,8 +66,9 @@ class OCP:
                 f"lb = {lb[k, i]} > ub = {ub[k, i]}; "
                 "swap the two bounds"
             )
-        if np.any(lb == np.inf) or np.any(ub == -np.inf):
-            k, i = np.argwhere((lb == np.inf) | (ub == -np.inf))[0]
+        unmeetable = (lb == np.inf) | (ub == -np.inf)
+        if unmeetable.any():
+            k, i = np.argwhere(unmeetable)[0]
             raise InvalidParameterError(
                 f"bounds must admit a finite input; at stage {k}, input {i}: "
                 f"lb = {lb[k, i]}, ub = {ub[k, i]}; use -inf for no lower bound and inf "

@@ -101,11 +101,11 @@ def update(solver: osqp.OSQP, q, lower, upper, Px, Ax) -> QPSolution | None:
     matrix that is not quasi-definite, as when H is not positive semidefinite) left the
     previous QP in place, and its solve said "solved". The compiled path checks the same
     codes. Returns ``None`` when OSQP took the data; ``Px`` or ``Ax`` None keeps that
-    matrix. Bounds are clamped to OSQP_INFINITY, as the wrapper clamps them.
+    matrix. The bounds must lie within +-OSQP_INFINITY already (the wrapper clamped them;
+    this does not).
     """
     raw = solver._solver  # the extension object: its updates return their exit codes
-    code = raw.update_data_vec(q=q, l=np.maximum(lower, -OSQP_INFINITY),
-                               u=np.minimum(upper, OSQP_INFINITY))
+    code = raw.update_data_vec(q=q, l=lower, u=upper)
     if code:
         return QPSolution(None, None, QPStatus.FAILED, 0,
                           f"OSQP refused the QP's vectors (exit code {code}): is a lower "
@@ -171,9 +171,11 @@ class OSQPBackend:
 
     @staticmethod
     def _limits(lb, ub, h, m):
-        if m == 0:
-            return lb, ub
-        return np.concatenate([lb, np.full(m, -np.inf)]), np.concatenate([ub, h])
+        """OSQP's l and u of ``[I; G]``, clamped to +-OSQP_INFINITY."""
+        lower = lb if m == 0 else np.concatenate([lb, np.full(m, -np.inf)])
+        upper = ub if m == 0 else np.concatenate([ub, h])
+        return (np.clip(lower, -OSQP_INFINITY, OSQP_INFINITY),
+                np.clip(upper, -OSQP_INFINITY, OSQP_INFINITY))
 
     def solve(self, H, q, lb, ub, G=None, h=None, x0=None, y0=None) -> QPSolution:
         """Solve, setting up on first use and updating on every later call."""
