@@ -1,5 +1,6 @@
 """Faults in the closed loop give safe commands, never NaN or excess thrust (issue 7)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -358,3 +359,65 @@ def test_a_backstepping_law_that_turns_nan_gives_zero_thrust_and_says_why():
     cmd = BacksteppingController(FalconVehicle(), NaNLaw()).command(0.0, np.zeros(6))
     assert cmd.stats.status == "fallback:numerical_error"
     assert np.array_equal(cmd.thrusts, np.zeros(4)) and np.array_equal(cmd.tau, np.zeros(3))
+
+
+@pytest.mark.parametrize("rti", [False, True])
+def test_an_nmpc_solution_beyond_the_thrust_limit_is_refused_and_its_excess_recorded(rti):
+    """The solve returns a first thrust 50 N past the limit, the rest of its plan inside.
+
+    The step falls back and says why; its pre-clip excess is that first thrust's, not the
+    applied command's (which is within the limit) nor a later stage's.
+    """
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), rti=rti)
+    method = "feedback" if rti else "solve"
+    solve = getattr(ctrl.solver, method)
+
+    def beyond(*args, **kwargs):
+        result = solve(*args, **kwargs)
+        U = result.U.copy()
+        U[0, 2] = vehicle.thrust_limit + 50.0  # N
+        return dataclasses.replace(result, U=U)
+
+    setattr(ctrl.solver, method, beyond)
+    cmd = ctrl.command(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]))
+    assert cmd.stats.status == "fallback:thrust_limit"
+    assert cmd.stats.preclip_excess == pytest.approx(50.0)
+    assert np.abs(cmd.thrusts).max() <= vehicle.thrust_limit
+
+
+def test_a_dmpc_subproblem_that_fails_alone_keeps_its_assumed_force_and_the_others_apply():
+    """Sway's solve raises at the second step; surge and yaw give their solutions, (16)."""
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = DMPC(vehicle, reference, horizon=5, law=Backstepping(reference))
+    x = np.array([0.5, 0, 0, 0, 0, 0.0])
+    ctrl.command(0.0, x)
+    assumed = ctrl.assumed.current.copy()
+    sway = next(p for p in ctrl.problems(5) if p.sub.name == "sway")
+
+    def raises(*args, **kwargs):
+        raise BackendError("injected fault")
+
+    sway.solver.solve = raises
+    cmd = ctrl.command(0.1, x)
+    assert cmd.stats.status == "fallback:backend_error"
+    tau_star = ctrl.last_step.solution
+    assert tau_star is not None and np.isfinite(tau_star).all()
+    np.testing.assert_array_equal(tau_star[:, 1], assumed[:, 1])  # sway: its assumed force
+    assert np.abs(tau_star[:, [0, 2]] - assumed[:, [0, 2]]).max() > 1e-6  # solved anew
+    np.testing.assert_allclose(cmd.tau, tau_star[0], atol=1e-9)  # within the thrusters' reach
+    np.testing.assert_array_equal(ctrl.assumed.current, shift(tau_star))
+
+
+def test_a_non_finite_command_is_an_infinite_excess_without_a_floating_point_error():
+    from sqpmpc.controllers.base import SafeCommand, StepStats
+
+    safe = SafeCommand(FalconVehicle(), None)
+    ok = StepStats(status="fallback:qp_failed", solve_ms=1.0)
+    with np.errstate(all="raise"):
+        for thrusts in ([np.nan, 0, 0, 0], [np.inf, -np.inf, 0, 0]):
+            cmd = safe.command(np.array(thrusts), ok, forces=np.array([np.inf, 0, 0]),
+                               computed=np.array([np.nan, 0, 0, 0]))
+            assert cmd.stats.preclip_excess == np.inf

@@ -119,12 +119,11 @@ class SafeCommand:
         ``fallback:clipped`` (unless it fell back already, or ``clipping_is_fallback`` is
         False: the backstepping law saturates by design).
         """
-        with np.errstate(invalid="ignore"):
-            excess = float(np.max(np.abs(thrusts))) - self.limit
-            if computed is not None and np.isfinite(computed).all():  # NaN: failed, not big
-                excess = max(excess, float(np.max(np.abs(computed))) - self.limit)
-            if forces is not None:
-                excess = max(excess, float(np.max(np.abs(forces))) - force_limit)
+        excess = float(np.max(np.abs(thrusts))) - self.limit
+        if computed is not None and np.isfinite(computed).all():  # NaN: failed, not big
+            excess = max(excess, float(np.max(np.abs(computed))) - self.limit)
+        if forces is not None:
+            excess = max(excess, float(np.max(np.abs(forces))) - force_limit)
         excess = max(excess, 0.0) if np.isfinite(excess) else np.inf
         status = stats.status
         if (excess > PRECLIP_TOL and clipping_is_fallback

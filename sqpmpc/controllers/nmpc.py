@@ -145,11 +145,12 @@ class NMPC:
             result = None
         elapsed = (time.perf_counter() - start) * 1e3
         computed = None if result is None else result.U[0]
-        if result is not None and result.status.usable and self.safe.valid(result.U[0]):
+        reason = self._refusal(result)
+        if reason is None:
+            assert result is not None
             self._U = result.U
             thrusts, status = result.U[0], OK
         else:
-            reason = "backend_error" if result is None else result.status.value
             thrusts, status = self._safe_thrusts(t, x, warm), fallback(reason)
         return self.safe.command(thrusts, _stats(status, start, result, elapsed),
                                  computed=computed)
@@ -167,18 +168,27 @@ class NMPC:
             result = None
         feedback_s = time.perf_counter() - start - prepare_s
         self._prepared_for = None
-        if result is not None and result.status.usable and self.safe.valid(result.U[0]):
+        reason = self._refusal(result)
+        if reason is None:
+            assert result is not None
             self._U = result.U
             thrusts, status = result.U[0], OK
             # the next sampling instant, at the model's prediction under the applied thrusts
             prepare_s += self._prepare(t + self.vehicle.dt, result.X[1], shift(result.U))
             self._prepared_for = t + self.vehicle.dt
         else:
-            reason = "backend_error" if result is None else result.status.value
             thrusts, status = self._safe_thrusts(t, x, self.warm_start(t)), fallback(reason)
         extra = {"feedback_ms": feedback_s * 1e3, "prepare_ms": prepare_s * 1e3}
         return self.safe.command(thrusts, _stats(status, start, result, feedback_s * 1e3, extra),
                                  computed=None if result is None else result.U[0])
+
+    def _refusal(self, result: SQPResult | None) -> str | None:
+        """Why the solve's first thrusts cannot be applied, or None if they can."""
+        if result is None:
+            return "backend_error"
+        if not result.status.usable:
+            return result.status.value
+        return None if self.safe.valid(result.U[0]) else "thrust_limit"
 
     def _prepare(self, t: float, x: np.ndarray, U0: np.ndarray) -> float:
         x_ref = self.reference.states(t + self._steps, x)
