@@ -172,6 +172,10 @@ def trajectory_by_name(name: str) -> PlanarTrajectory:
     ``module:Class`` (for example ``models.bluerov2:PoolSine``) imports a trajectory class
     of your own and builds it with its defaults.
     """
+    if not isinstance(name, str):
+        raise InvalidParameterError(f"a trajectory name must be a string, got "
+                                    f"{type(name).__name__} {name!r}; pass one of "
+                                    f"{', '.join([*TRAJECTORIES, 'spline'])} or module:Class")
     if ":" in name:
         trajectory = load_class(name, "trajectory")()
         if not isinstance(trajectory, PlanarTrajectory):

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from experiments.runs import RunConfig
-from models.falcon import FALCON, Backstepping, FalconDynamics, FalconReference, FalconVehicle
+from models.falcon import (
+    FALCON,
+    Backstepping,
+    FalconDynamics,
+    FalconReference,
+    FalconVehicle,
+    step,
+)
 from models.falcon.parameters import FalconParameters
 from models.trajectories import Circle, ClosedSpline, Sinusoid, load_class, trajectory_by_name
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
@@ -20,6 +27,7 @@ from sqpmpc.errors import (
 )
 from sqpmpc.ocp import OCP
 from sqpmpc.qp import make_backend
+from sqpmpc.simulation import simulate
 from sqpmpc.sqp import SQPSettings, SQPSolver
 
 from .problems import LinearDynamics
@@ -45,6 +53,7 @@ def _controllers():
     return [
         BacksteppingController(VEHICLE, LAW),
         NMPC(VEHICLE, REFERENCE),
+        NMPC(VEHICLE, REFERENCE, rti=True),
         DMPC(VEHICLE, REFERENCE),
         MDMPC(VEHICLE, REFERENCE, law=LAW),
         RDMPC(VEHICLE, REFERENCE, law=LAW),
@@ -155,7 +164,7 @@ API_CASES = [
         "singular R",
         lambda: _ocp(R=np.zeros(4)),
         InvalidParameterError,
-        ["positive definite", "positive weight"],
+        ["R must be positive definite", "positive weight"],
     ),
     (
         "lb > ub",
@@ -296,7 +305,7 @@ API_CASES = [
         "the real-time iteration on the exact Hessian",
         lambda: SQPSolver(_ocp(), hessian="exact").prepare(np.zeros(6), np.zeros((6, 6))),
         InvalidParameterError,
-        ["real-time iteration uses the Gauss-Newton", "hessian='exact'"],
+        ["the real-time iteration uses the Gauss-Newton Hessian", "hessian='exact'"],
     ),
     (
         "NMPC's real-time iteration on the exact Hessian",
@@ -454,7 +463,8 @@ API_CASES = [
         "a spline through two waypoints",
         lambda: ClosedSpline([[0.0, 0.0], [1.0, 0.0]]),
         InvalidParameterError,
-        ["waypoints must have shape (n >= 3, 2)", "got (2, 2)", "at least three"],
+        ["waypoints must have shape (n >= 3, 2)", "got (2, 2)",
+         "pass at least three (x, y) points in metres"],
     ),
     (
         "a spline through a NaN waypoint",
@@ -603,6 +613,57 @@ API_CASES = [
         DimensionError,
         ["ub must have shape (4,)", "(3,)"],
     ),
+    (
+        "a vehicle's Q of the wrong size",
+        lambda: FalconVehicle(Q=np.eye(5)),
+        DimensionError,
+        ["Q must have shape (6, 6)", "got (5, 5)"],
+    ),
+    (
+        "an R of the wrong size",
+        lambda: _ocp(R=np.eye(3)),
+        DimensionError,
+        ["R must have shape (4, 4)", "got (3, 3)"],
+    ),
+    (
+        "a negative number of rows",
+        lambda: _ocp(n_general=-1),
+        InvalidParameterError,
+        ["n_general must be an integer >= 0", "got -1"],
+    ),
+    (
+        "a trajectory name that is not a string",
+        lambda: trajectory_by_name(3),
+        InvalidParameterError,
+        ["a trajectory name must be a string", "got int 3", "sine, eight, circle, spline"],
+    ),
+    (
+        "a trajectory class that is not a trajectory",
+        lambda: trajectory_by_name("collections:OrderedDict"),
+        InvalidParameterError,
+        ["collections:OrderedDict must be a PlanarTrajectory", "got OrderedDict"],
+    ),
+    (
+        "a sweep over a horizon of 0",
+        lambda: __import__("experiments.sweep", fromlist=["SweepDesign"]).SweepDesign(
+            horizons=(5, 0)),
+        InvalidParameterError,
+        ["horizon N must be an integer >= 1", "got 0"],
+    ),
+    (
+        "a closed loop of period 0",
+        lambda: simulate(step, BacksteppingController(VEHICLE, LAW), REFERENCE, np.zeros(6), 3,
+                         0.0, channels=VEHICLE.channels),
+        InvalidParameterError,
+        ["dt (s) must be a finite number > 0", "got 0.0"],
+    ),
+    (
+        "a closed loop from a matrix of states",
+        lambda: simulate(step, BacksteppingController(VEHICLE, LAW), REFERENCE,
+                         np.zeros((2, 6)), 3, 0.1, channels=VEHICLE.channels),
+        DimensionError,
+        ["initial state must have shape (n,)", "got (2, 6)"],
+    ),
 ]
 
 
@@ -617,11 +678,12 @@ def test_bad_input_raises_a_package_error_that_says_how_to_fix_it(what, call, er
         assert says(message, fragment), f"{fragment!r} missing from {message!r}"
 
 
-@pytest.mark.parametrize("controller", _controllers(), ids=lambda c: c.name)
+@pytest.mark.parametrize("controller", _controllers(),
+                         ids=lambda c: c.name + ("-rti" if getattr(c, "rti", False) else ""))
 @pytest.mark.parametrize(
     "t, x, error, fragment",
     [
-        (0.0, np.zeros(5), DimensionError, "(5,)"),
+        (0.0, np.zeros(5), DimensionError, "measured state x must have shape (6,), got (5,)"),
         (0.0, np.array([np.nan, 0, 0, 0, 0, 0]), NonFiniteError, "measured state"),
         (np.inf, np.zeros(6), NonFiniteError, "time t"),
         (0.0, "x", DimensionError, "numeric"),

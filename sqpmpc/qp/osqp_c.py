@@ -32,6 +32,10 @@ from .osqp_native import OSQP_INFINITY, OSQPSettings
 TESTED_OSQP = ("1.0.", "1.1.")
 
 _Int, _Float = ctypes.c_int32, ctypes.c_double
+#: ``osqp_setup``'s exit flags, from ``enum osqp_error_type`` in ``osqp_api_constants.h``
+_SETUP_ERRORS = {1: "the data are invalid", 2: "the settings are invalid",
+                 3: "the linear system solver did not start", 4: "the problem is non-convex",
+                 5: "out of memory"}
 
 
 class _Csc(ctypes.Structure):
@@ -165,7 +169,9 @@ class CWorkspace:
                                       ctypes.c_void_p(vectors[2].ctypes.data), _Int(m), _Int(n),
                                       ctypes.byref(c))
         if flag != 0 or not solver:
-            raise BackendError(f"osqp_setup failed with exit flag {flag}")
+            raise BackendError(f"osqp_setup refused the QP (exit flag {flag}: "
+                               f"{_SETUP_ERRORS.get(flag, 'an error')}); check that l <= u and "
+                               "that P is the upper triangle of a positive semidefinite matrix")
         address = ctypes.cast(solver, ctypes.c_void_p).value
         self._finalizer = weakref.finalize(self, api.library.osqp_cleanup,
                                            ctypes.c_void_p(address))
