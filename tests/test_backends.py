@@ -6,6 +6,7 @@ import pytest
 from models.falcon import FALCON, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import NMPC
+from sqpmpc.errors import BackendError, InvalidParameterError
 from sqpmpc.qp import (
     ClarabelBackend,
     DAQPBackend,
@@ -167,8 +168,6 @@ def test_a_qpsolvers_backend_reports_the_tolerance_it_is_given():
 
 
 def test_a_backend_object_without_the_interface_is_refused_with_what_it_lacks():
-    from sqpmpc.errors import InvalidParameterError
-
     class Half:
         name, eps = "half", 1e-6
 
@@ -182,8 +181,6 @@ def test_a_backend_object_without_the_interface_is_refused_with_what_it_lacks():
 @pytest.mark.parametrize("name", available_backends())
 def test_an_unbounded_qp_is_never_reported_usable(name):
     """min -x1 with a zero Hessian and no bound on x1: no minimizer exists."""
-    from sqpmpc.errors import BackendError
-
     backend = make_backend(name)
     H, q = np.zeros((2, 2)), np.array([-1.0, 0.0])
     lb, ub = np.array([-np.inf, -1.0]), np.array([np.inf, 1.0])
@@ -212,7 +209,8 @@ def test_an_infeasible_row_makes_the_sqp_solve_report_qp_failed(name, compiled):
     result = solver.solve(x0, reference.states(np.arange(3) * 0.1, x0), G=G,
                           g=np.array([-5000.0]))
     assert result.status is SQPStatus.QP_FAILED and not result.status.usable
-    assert "the initial guess violates G U <= g" in result.message
+    assert result.message.startswith("QP 1 failed: ")  # the QP's own word, then the note
+    assert result.message.endswith(" (the initial guess violates G U <= g)")
 
 
 @pytest.mark.parametrize("status", ["non-convex", "unsolved", "interrupted", "problem non convex"])
@@ -234,8 +232,6 @@ def test_a_qpsolvers_solvers_own_iteration_count_is_read_from_where_it_reports_i
 
 
 def test_a_clarabel_exception_is_a_backend_error_that_says_so():
-    from sqpmpc.errors import BackendError
-
     with pytest.raises(BackendError) as exc:  # q one entry too long: Clarabel's own error
         ClarabelBackend().solve(np.eye(2), np.zeros(3), -np.ones(2), np.ones(2), None, None)
     assert str(exc.value).startswith("Clarabel failed: ") and len(str(exc.value)) > 17
@@ -249,8 +245,6 @@ def test_crossed_bounds_or_a_nonconvex_qp_never_get_the_previous_qps_answer(name
     H = diag(-1, 1) with q = (0, 2) is not convex; a solver may still stop at one of its
     KKT points, all of which have x2 = -1, while the previous QP's answer is (-1, 1).
     """
-    from sqpmpc.errors import BackendError
-
     good = (np.eye(2), np.array([1.0, -1.0]), -np.ones(2), np.ones(2), None, None)
     crossed = (np.eye(2), np.zeros(2), np.array([1.0, -np.inf]), np.array([-1.0, np.inf]),
                None, None)
@@ -297,9 +291,7 @@ def test_native_backends_give_osqps_multipliers_on_active_lower_upper_and_row_co
     x1 is at its lower bound, x2 at its upper one, x3 on the row. The multipliers follow
     OSQP's sign: positive on an active upper side.
     """
-    H, q = np.eye(3), np.array([3.0, -3.0, -2.0])
-    lb, ub = -np.ones(3), np.ones(3)
-    G, h = np.array([[0.0, 0.0, 1.0]]), np.array([0.5])
+    H, q, lb, ub, G, h = _box_and_row_qp()
     reference = OSQPBackend(OSQPSettings(eps_abs=1e-10, eps_rel=1e-10, polishing=True)).solve(
         H, q, lb, ub, G, h)
     np.testing.assert_allclose(reference.x, [-1.0, 1.0, 0.5], atol=1e-6)
@@ -319,7 +311,6 @@ def test_a_usable_osqp_status_with_a_non_finite_iterate_is_a_failure():
 
 
 def test_osqps_own_errors_and_a_sparse_qp_with_crossed_bounds_never_pass_as_solutions():
-    from sqpmpc.errors import BackendError
     from sqpmpc.sparse import SparseQP, SparseStructure
 
     with pytest.raises(BackendError, match="OSQP failed: "):  # G one column too wide
@@ -343,8 +334,6 @@ def test_a_native_backend_without_its_solver_or_whose_solver_raises_is_a_backend
         name, module, monkeypatch):
     import sys
 
-    from sqpmpc.errors import BackendError
-
     backend = make_backend(name)
     if name == "daqp":  # Clarabel's own error: test_a_clarabel_exception_is_a_backend_error
         def boom(*args, **kwargs):
@@ -367,3 +356,57 @@ def test_cleaning_up_the_c_solver_is_done_once():
     ws.close()
     assert not ws._finalizer.alive
     ws.close()  # a second close does nothing
+
+
+def _box_and_row_qp():
+    """min 1/2 |x|^2 + q x in a box and below a row: x1, x2 and x3 each on another side."""
+    H, q = np.eye(3), np.array([3.0, -3.0, -2.0])
+    return H, q, -np.ones(3), np.ones(3), np.array([[0.0, 0.0, 1.0]]), np.array([0.5])
+
+
+@pytest.mark.parametrize("name", available_backends())
+def test_every_backend_solves_a_qp_with_a_row_and_gives_its_multipliers_or_none(name):
+    """x = (-1, 1, 0.5); where a backend gives multipliers, they are OSQP's (H x + q + y = 0)."""
+    solution = make_backend(name).solve(*_box_and_row_qp())
+    assert solution.status is QPStatus.SOLVED, solution.message
+    np.testing.assert_allclose(solution.x, [-1.0, 1.0, 0.5], atol=1e-4)
+    if solution.y is not None:
+        np.testing.assert_allclose(solution.y, [-2.0, 2.0, 0.0, 1.5], atol=1e-4)
+
+
+@pytest.mark.parametrize("answer, fragment", [
+    ([-1.0, 1.0, 0.6], "violates the constraints by"),  # the row: x3 <= 0.5
+    ([-1.0, 1.2, 0.5], "violates the constraints by"),  # the box: x2 <= 1
+    ([-1.0, 1.0, 0.5], "solved"),
+])
+def test_a_qpsolvers_answer_beyond_a_row_or_a_bound_is_a_failure(monkeypatch, answer, fragment):
+    """The solver says found; its answer is checked against every bound and row."""
+    import qpsolvers
+
+    from sqpmpc.qp import qpsolvers_backend
+
+    def found(problem, solver, initvals=None, **options):
+        sol = qpsolvers.Solution(problem)
+        sol.found, sol.x = True, np.array(answer)
+        return sol
+
+    monkeypatch.setattr(qpsolvers_backend.qpsolvers, "solve_problem", found)
+    solution = qpsolvers_backend.QpsolversBackend("osqp").solve(*_box_and_row_qp())
+    assert solution.status.usable == (fragment == "solved"), solution.message
+    assert fragment in solution.message
+
+
+@pytest.mark.parametrize("lower, upper, P, why", [
+    ([1.0, 0.0], [-1.0, 0.0], np.eye(2), "exit flag 1: the data are invalid"),
+    ([0.0, 0.0], [1.0, 1.0], np.triu([[1.0, 3.0], [3.0, 1.0]]),
+     "exit flag 4: the problem is non-convex"),
+])
+def test_osqps_c_set_up_refusing_a_qp_says_why(lower, upper, P, why):
+    import scipy.sparse as sp
+
+    if osqp_c.c_api()[0] is None:
+        pytest.skip(osqp_c.c_api()[1])
+    with pytest.raises(BackendError) as exc:
+        osqp_c.CWorkspace(sp.csc_matrix(P), np.zeros(2), sp.csc_matrix(np.eye(2)),
+                          np.array(lower), np.array(upper), OSQPSettings())
+    assert why in str(exc.value) and "check that l <= u" in str(exc.value)

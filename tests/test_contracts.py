@@ -301,9 +301,12 @@ def test_a_reference_input_enters_the_cost_of_a_checked_solve():
             cost(result.X, result.U, x_ref, np.zeros_like(u_ref), ocp.stage_weights, ocp.R))
 
 
-def _scripted_run(forces, x0=(1.0, 0.0), progress=None, extras=None):
-    """A unit mass under a scripted force sequence, its reference the origin (no solver)."""
-    from sqpmpc.controllers.base import Command, StepStats
+def _scripted_run(forces, x0=(1.0, 0.0), progress=None, extras=None, subproblems=None):
+    """A unit mass under a scripted force sequence, its reference the origin (no solver).
+
+    ``subproblems`` names, per step, the subproblems that step records.
+    """
+    from sqpmpc.controllers.base import Command, StepStats, SubproblemStats
     from sqpmpc.simulation import simulate
 
     class Script:
@@ -314,9 +317,11 @@ def _scripted_run(forces, x0=(1.0, 0.0), progress=None, extras=None):
 
         def command(self, t, x):
             force, extra = forces[self.k], (extras[self.k] if extras else {})
+            names = subproblems[self.k] if subproblems else ()
+            subs = tuple(SubproblemStats(n, 0.25, 2, 30, "converged", 1e3, 2e3) for n in names)
             self.k += 1
             return Command(np.array([force]), np.array([force, force]) / 2,
-                           StepStats(status="ok", solve_ms=0.5, extra=extra))
+                           StepStats(status="ok", solve_ms=0.5, extra=extra, subproblems=subs))
 
     return simulate(_unit_mass, Script(), _Origin(), list(x0), len(forces), 0.1,
                     channels=_unit_mass_channels(), progress=progress)
@@ -345,6 +350,20 @@ def test_a_run_that_blows_up_stops_there_with_infinite_error():
     assert result.stop_reason == "non_finite_state" and result.interrupted
     assert result.steps == 2 and sum(ticks) == 2 and result.x.shape == (3, 2)
     assert result.final_error(1.0) == np.inf
+
+
+def test_a_step_without_one_of_the_subproblems_leaves_its_cells_empty():
+    import csv
+
+    from experiments.results import subproblems_csv
+
+    result = _scripted_run([0.0, 1.0, 2.0],
+                           subproblems=[("surge", "sway"), ("surge",), ("surge", "sway")])
+    header, *rows = csv.reader(subproblems_csv(result).splitlines())
+    assert all(len(row) == len(header) for row in rows)
+    sway = [i for i, name in enumerate(header) if name.startswith("sway_")]
+    assert len(sway) == 5 and [rows[1][i] for i in sway] == [""] * 5
+    assert [rows[0][i] for i in sway] == ["0.25", "2", "30", "converged", "0"]
 
 
 def test_a_step_without_an_extra_leaves_its_cell_empty():

@@ -21,6 +21,7 @@ T = np.linspace(0.0, 40.0, 801)
 def test_analytic_derivatives_match_differences(traj):
     h = 1e-5
     D = traj.derivatives(T)
+    assert D.shape == (4, T.size, 2)  # position and three derivatives of (x, y)
     for j in range(3):
         fd = (traj.derivatives(T + h)[j] - traj.derivatives(T - h)[j]) / (2 * h)
         np.testing.assert_allclose(D[j + 1], fd, atol=1e-6 * max(1, np.abs(D[j + 1]).max()))

@@ -7,11 +7,20 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from models.falcon import FalconVehicle
 from sqpmpc import OCP, SQPSettings, SQPSolver, SQPStatus, solve
 from sqpmpc.condensing import condense, cost
+from sqpmpc.controllers import centralized_ocp
 from sqpmpc.errors import DimensionError, InvalidParameterError, UnknownNameError
 from sqpmpc.flops import a_priori_ip_iterations, qp_flops, sqp_flops
-from sqpmpc.qp import OSQPBackend, OSQPSettings, available_backends, make_backend
+from sqpmpc.qp import (
+    OSQPBackend,
+    OSQPSettings,
+    QPSolution,
+    QPStatus,
+    available_backends,
+    make_backend,
+)
 from sqpmpc.sparse import sparse_terms
 
 from .problems import LinearDynamics, falcon_instance
@@ -399,6 +408,53 @@ def test_an_rti_prepared_on_a_non_finite_model_feeds_back_its_guess_as_a_failed_
     assert r.status is SQPStatus.QP_FAILED and r.message == "RTI QP failed: model not finite"
     np.testing.assert_array_equal(r.U, U0)  # the prepared guess, untouched
     assert r.qp_iterations == [0]
+
+
+def test_an_rti_whose_hessian_overflows_while_its_gradient_stays_finite_is_a_failed_qp():
+    """Input Jacobians of 1e160: the condensed H = S' W S + R overflows, its gradient not."""
+    ocp, x0, x_ref = falcon_instance("eight", 5, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
+    model = _AlteredJacobians(ocp.dynamics, lambda call, A, B: (A, 1e160 * B))
+    sick = OCP(model, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub)
+    U0 = np.tile([20.0, -20.0, 10.0, 0.0], (5, 1))
+    solver = SQPSolver(sick, settings=TIGHT, formulation="condensed")
+    solver.prepare(x0, x_ref, U0=U0)
+    r = solver.feedback(x0)
+    assert r.status is SQPStatus.QP_FAILED and r.message == "RTI QP failed: model not finite"
+    np.testing.assert_array_equal(r.U, U0)
+
+
+class _FailingBackend:
+    """A backend whose every QP fails; it counts its calls."""
+
+    name, eps = "failing", 1e-6
+
+    def __init__(self):
+        self.phase_time = {"update": 0.0, "solve": 0.0}
+        self.calls = 0
+
+    def solve(self, *args, **kwargs):
+        self.calls += 1
+        return QPSolution(None, None, QPStatus.FAILED, 0, "injected failure")
+
+
+@pytest.mark.parametrize("bound", [0.5, 100.0, 2000.0])  # N; |g| below and above 1
+def test_a_guess_on_a_rows_boundary_meets_it_whatever_the_rows_size(bound):
+    """sum(u_0) <= bound with the guess's first thrusts summing to it exactly.
+
+    A QP failure from such a guess is the QP's, not the guess's.
+    """
+    base = centralized_ocp(FalconVehicle(), 2)
+    ocp = OCP(base.dynamics, 2, base.Q, base.R, base.P, base.lb, base.ub, n_general=1)
+    G = np.zeros((1, 8))
+    G[0, :4] = 1.0
+    U0 = np.full((2, 4), bound / 4)
+    x0 = np.array([0.5, 0, 0, 0, 0, 0.0])
+    solver = SQPSolver(ocp, _FailingBackend(), SQPSettings(warn=False))
+    r = solver.solve(x0, np.zeros((3, 6)), G=G, g=np.array([bound]), U0=U0)
+    assert r.status is SQPStatus.QP_FAILED
+    assert r.message == "QP 1 failed: injected failure"
+    r = solver.solve(x0, np.zeros((3, 6)), G=G, g=np.array([bound * (1 - 1e-3)]), U0=U0)
+    assert r.message == "QP 1 failed: injected failure (the initial guess violates G U <= g)"
 
 
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
