@@ -53,6 +53,22 @@ def test_clarabel_is_set_up_once_per_structure_and_updated():
     assert backend.setups == 3
 
 
+def test_a_kept_clarabel_solver_answers_a_qp_whose_zeros_moved_as_a_fresh_one_does():
+    """Same shapes, other zero entries in H and G: Clarabel refuses a new sparsity pattern."""
+    kept = ClarabelBackend()
+    q, lb, ub, h = np.array([1.0, -1.0, 0.5]), -np.ones(3), np.ones(3), np.array([0.5, 2.0])
+    H1, G1 = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 1.0]]), np.ones((2, 3))
+    H2, G2 = np.diag([1.0, 2.0, 3.0]), np.array([[1.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
+    for H, G in ((H1, G1), (H2, G2), (H1, G2), (H2, G1)):
+        ours = kept.solve(H, q, lb, ub, G, h)
+        fresh = ClarabelBackend().solve(H, q, lb, ub, G, h)
+        assert ours.status is QPStatus.SOLVED
+        # an update keeps the set-up's equilibration: the same answer to the solver's accuracy
+        np.testing.assert_allclose(ours.x, fresh.x, atol=1e-4)
+        np.testing.assert_allclose(ours.y, fresh.y, atol=1e-4)
+    assert kept.setups == 1
+
+
 @pytest.mark.parametrize("name", available_backends())
 def test_a_backends_phase_times_start_at_zero_and_only_grow(name):
     backend = make_backend(name)

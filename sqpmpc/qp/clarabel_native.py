@@ -6,6 +6,10 @@ whose multipliers ``z = [z_u, z_l, z_G]`` give the interface's duals
 ``y = [z_u - z_l, z_G]`` (so that ``H x + q + [I; G]^T y = 0``). Its iteration count is
 the i_IP of (9). An interior-point method has no warm start, so a kept solver saves the
 set-up only.
+
+The sparsity of P and A is fixed at set-up with explicit zeros: P's whole upper triangle,
+and every entry of G. A QP of the same shape then updates their values alone, whatever
+entries of it are zero (Clarabel refuses a new pattern).
 """
 
 from __future__ import annotations
@@ -61,6 +65,7 @@ class ClarabelBackend:
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
         self.settings.presolve_enable = False  # presolve would change the kept structure
+        self.settings.input_sparse_dropzeros = False  # the explicit zeros keep the pattern
         self.settings.tol_gap_abs, self.settings.tol_gap_rel = tol_gap_abs, tol_gap_rel
         self.settings.tol_feas, self.settings.max_iter = tol_feas, int(max_iter)
         self.eps = float(tol_gap_rel)  #: for the a-priori flops of (9)
@@ -69,11 +74,24 @@ class ClarabelBackend:
         self.setups = 0
         self.phase_time = {"update": 0.0, "solve": 0.0}  #: cumulative seconds
 
-    def _matrices(self, H, G, n, m):
-        P = sp.csc_matrix((H[self._triu], self._triu[0], self._p_indptr), shape=(n, n))
-        A = sp.vstack([sp.eye(n), -sp.eye(n), sp.csc_matrix(G if m else np.zeros((0, n)))],
-                      format="csc")
-        return P, A
+    def _set_up(self, n: int, m: int) -> None:
+        """The fixed patterns: P's upper triangle, and A's columns ``[e_j; -e_j; G[:, j]]``."""
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))  # CSC order
+        self._triu = (rows[order], cols[order])
+        self._P_pattern = (rows[order], np.concatenate([[0], np.cumsum(np.arange(1, n + 1))]))
+        rows_of = np.empty((n, 2 + m), dtype=np.int64)  # row j: the rows of A's column j
+        rows_of[:, 0], rows_of[:, 1] = np.arange(n), n + np.arange(n)  # I, -I
+        rows_of[:, 2:] = 2 * n + np.arange(m)  # G, every entry
+        self._A_pattern = (rows_of.ravel(), np.arange(n + 1) * (2 + m))
+        self._A_values = np.empty((n, 2 + m))  # row j: column j's values
+        self._A_values[:, 0], self._A_values[:, 1] = 1.0, -1.0
+
+    def _values(self, H, G, m):
+        """The values of P and A in their fixed patterns' order."""
+        if m:
+            self._A_values[:, 2:] = G.T
+        return H[self._triu], self._A_values.ravel()
 
     def solve(self, H, q, lb, ub, G=None, h=None, x0=None, y0=None) -> QPSolution:
         """Solve one QP; the first of a shape sets Clarabel up, the later ones update it."""
@@ -84,18 +102,17 @@ class ClarabelBackend:
         try:
             t0 = time.perf_counter()
             if self._shape != (n, m):
-                rows, cols = np.triu_indices(n)
-                order = np.lexsort((rows, cols))  # CSC order
-                self._triu = (rows[order], cols[order])
-                self._p_indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
-                P, A = self._matrices(H, G, n, m)
+                self._set_up(n, m)
+                P_values, A_values = self._values(H, G, m)
+                P = sp.csc_matrix((P_values, *self._P_pattern), shape=(n, n))
+                A = sp.csc_matrix((A_values, *self._A_pattern), shape=(2 * n + m, n))
                 cones = [self._clarabel.NonnegativeConeT(2 * n + m)]
                 self._solver = self._clarabel.DefaultSolver(P, q, A, b, cones, self.settings)
                 self._shape = (n, m)
                 self.setups += 1
             else:
-                P, A = self._matrices(H, G, n, m)
-                self._solver.update(P=P, q=q, A=A, b=b)
+                P_values, A_values = self._values(H, G, m)
+                self._solver.update(P=P_values, q=q, A=A_values, b=b)
             t1 = time.perf_counter()
             solution = self._solver.solve()
             self.phase_time["update"] += t1 - t0
