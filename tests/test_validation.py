@@ -69,6 +69,23 @@ class _NaNTrajectory(Sinusoid):
         return D
 
 
+def _solve(n_general=0, **data):
+    """One solve of a small OCP from the origin, with ``data`` passed to it."""
+    return SQPSolver(_ocp(n_general=n_general)).solve(np.zeros(6), np.zeros((6, 6)), **data)
+
+
+def _sweep(**changes):
+    from experiments.sweep import SweepDesign
+
+    return SweepDesign(**changes)
+
+
+def _cyclic(**changes):
+    from experiments.runs import CyclicDisturbance
+
+    return CyclicDisturbance(**changes)
+
+
 def _prepared() -> SQPSolver:
     solver = SQPSolver(_ocp())
     solver.prepare(np.zeros(6), np.zeros((6, 6)))
@@ -663,6 +680,114 @@ API_CASES = [
                          np.zeros((2, 6)), 3, 0.1, channels=VEHICLE.channels),
         DimensionError,
         ["initial state must have shape (n,)", "got (2, 6)"],
+    ),
+    (
+        "rDMPC's time budget of 0",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, t_max=0.0),
+        InvalidParameterError,
+        ["t_max (s) must be a finite number > 0", "got 0.0"],
+    ),
+    (
+        "rDMPC's iteration step Delta i_1 of 0",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, delta_i1=0),
+        InvalidParameterError,
+        ["Delta i_1 must be an integer >= 1", "got 0"],
+    ),
+    (
+        "rDMPC's shortest horizon of 0",
+        lambda: RDMPC(VEHICLE, REFERENCE, law=LAW, min_horizon=0),
+        InvalidParameterError,
+        ["min_horizon must be an integer >= 1", "got 0"],
+    ),
+    (
+        "a terminal weight of the wrong size",
+        lambda: _ocp(P=np.eye(5)),
+        DimensionError,
+        ["P must have shape (6, 6)", "got (5, 5)"],
+    ),
+    (
+        "a vehicle's P of the wrong size",
+        lambda: FalconVehicle(P=np.eye(5)),
+        DimensionError,
+        ["P must have shape (6, 6)", "got (5, 5)"],
+    ),
+    (
+        "a vehicle's thrust limit of 0",
+        lambda: FalconVehicle(thrust_limit=0.0),
+        InvalidParameterError,
+        ["thrust limit (N) must be a finite number > 0", "got 0.0"],
+    ),
+    (
+        "reference inputs of the wrong shape",
+        lambda: _solve(u_ref=np.zeros((5, 3))),
+        DimensionError,
+        ["u_ref must have shape (5, 4)", "got (5, 3)"],
+    ),
+    (
+        "model parameters of the wrong shape",
+        lambda: _solve(params=np.zeros((5, 3))),
+        DimensionError,
+        ["params must have shape (5, 9)", "got (5, 3)"],
+    ),
+    (
+        "row bounds of the wrong length",
+        lambda: _solve(n_general=2, G=np.ones((2, 20)), g=np.ones(3)),
+        DimensionError,
+        ["g must have shape (2,)", "got (3,)"],
+    ),
+    (
+        "row bounds that are a string",
+        lambda: _solve(n_general=2, G=np.ones((2, 20)), g="ab"),
+        DimensionError,
+        ["g must be numeric", "got 'ab'"],
+    ),
+    (
+        "a negative disturbance scale",
+        lambda: _cyclic(scale=-1.0),
+        InvalidParameterError,
+        ["disturbance scale must be a finite number >= 0", "got -1.0"],
+    ),
+    (
+        "a run's time budget of 0",
+        lambda: RunConfig(time_budget=0.0),
+        InvalidParameterError,
+        ["time budget (s) must be a finite number > 0", "got 0.0"],
+    ),
+    (
+        "a run's negative disturbance scale",
+        lambda: RunConfig(disturbance_scale=-1.0),
+        InvalidParameterError,
+        ["disturbance scale must be a finite number >= 0", "got -1.0"],
+    ),
+    (
+        "a sweep's negative disturbance scale",
+        lambda: _sweep(disturbance_scales=(0.5, -1.0)),
+        InvalidParameterError,
+        ["disturbance scale must be a finite number >= 0", "got -1.0"],
+    ),
+    (
+        "a sweep of no seeds",
+        lambda: _sweep(seeds=0),
+        InvalidParameterError,
+        ["seeds must be an integer >= 1", "got 0"],
+    ),
+    (
+        "a sweep's negative position offset",
+        lambda: _sweep(position_offset=-1.0),
+        InvalidParameterError,
+        ["position offset must be a finite number >= 0", "got -1.0"],
+    ),
+    (
+        "a sweep's negative heading offset",
+        lambda: _sweep(heading_offset=-1.0),
+        InvalidParameterError,
+        ["heading offset must be a finite number >= 0", "got -1.0"],
+    ),
+    (
+        "a sweep's negative velocity offset",
+        lambda: _sweep(velocity_offset=-1.0),
+        InvalidParameterError,
+        ["velocity offset must be a finite number >= 0", "got -1.0"],
     ),
 ]
 
