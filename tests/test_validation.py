@@ -284,7 +284,7 @@ API_CASES = [
         "unknown discretization of a vehicle",
         lambda: FalconVehicle(method="x"),
         UnknownNameError,
-        ["'x'", "euler, rk4"],
+        ["unknown discretization method 'x'", "euler, rk4"],
     ),
     (
         "NaN in the initial state",
@@ -788,6 +788,18 @@ API_CASES = [
         lambda: _sweep(velocity_offset=-1.0),
         InvalidParameterError,
         ["velocity offset must be a finite number >= 0", "got -1.0"],
+    ),
+    (
+        "an unknown QP formulation",
+        lambda: SQPSolver(_ocp(), formulation="dense"),
+        UnknownNameError,
+        ["unknown QP formulation 'dense'", "condensed, sparse, auto"],
+    ),
+    (
+        "an unknown vehicle",
+        lambda: RunConfig(vehicle="whale"),
+        UnknownNameError,
+        ["unknown vehicle 'whale'", "falcon, bluerov2, module:Class"],
     ),
 ]
 
