@@ -368,3 +368,47 @@ def test_osqps_c_set_up_refuses_vectors_of_the_wrong_length():
     for q, lower in ((np.zeros(2), -np.ones(1)), (np.zeros(3), -np.ones(3))):
         with pytest.raises(DimensionError, match="OSQP's set-up data must be"):
             osqp_c.CWorkspace(P, q, A, lower, np.ones(3), OSQPSettings())
+
+
+def test_a_c_function_is_called_by_address_with_its_arguments_converted_to_its_signature():
+    """Pointers, int64 and int32 (from int64 by truncation, from int16 by sign extension).
+
+    The kernels that use these calls are cached, so their code is generated only when the
+    cache is cold; these functions are compiled here, uncached, to check it every run.
+    """
+    from numba import carray, cfunc, njit, types
+    from numba.core.errors import TypingError
+
+    from sqpmpc.ccall import c_function
+
+    @cfunc(types.int32(types.int32, types.int64, types.CPointer(types.int64)))
+    def store(a, b, out):
+        carray(out, 1)[0] = 1000 * a + b
+        return a - 1
+
+    @cfunc(types.void(types.CPointer(types.int64)))
+    def mark(out):
+        carray(out, 1)[0] = 42
+
+    call_int, call_void = c_function("ilp", returns_int=True), c_function("p", returns_int=False)
+
+    @njit
+    def store_by_address(address, a, b, out):
+        return call_int(address, (a, b, out.ctypes.data))
+
+    @njit
+    def mark_by_address(address, out):
+        call_void(address, (out.ctypes.data,))
+
+    @njit
+    def store_without_its_pointer(address, a, b):
+        return call_int(address, (a, b))
+
+    out = np.zeros(1, dtype=np.int64)
+    for a in (np.int32(-7), np.int64(-7), np.int16(-7), np.int64(2**32 - 7)):  # all -7 as int32
+        assert store_by_address(store.address, a, np.int64(2**40), out) == -8
+        assert out[0] == -7000 + 2**40
+    mark_by_address(mark.address, out)
+    assert out[0] == 42
+    with pytest.raises(TypingError):
+        store_without_its_pointer(store.address, np.int32(1), np.int64(2))
