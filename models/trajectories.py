@@ -116,7 +116,7 @@ class ClosedSpline(PlanarTrajectory):
     """Closed quintic spline through waypoints, traversed at a nominal speed.
 
     Periodic quintic (C^4), so the derivatives to third order are continuous; knot
-    times follow the chord lengths divided by ``speed`` (m/s).
+    times follow the chord lengths divided by ``speed`` (m/s, 0.5 by default).
     """
 
     name = "spline"

@@ -82,10 +82,11 @@ def test_heading_aligned_to_vehicle_branch():
     assert abs(psi[0] - x_now[2]) < np.pi
 
 
-def test_a_closed_spline_passes_its_waypoints_at_its_speed_and_closes():
+@pytest.mark.parametrize("speed", [0.4, None])  # m/s; None: the documented default, 0.5
+def test_a_closed_spline_passes_its_waypoints_at_its_speed_and_closes(speed):
     waypoints = np.array([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1.0]])
-    speed = 0.4
-    spline = ClosedSpline(waypoints, speed=speed)
+    spline = ClosedSpline(waypoints) if speed is None else ClosedSpline(waypoints, speed=speed)
+    speed = speed or 0.5
     chords = np.hypot(*np.diff(np.vstack([waypoints, waypoints[:1]]), axis=0).T)
     knots = np.concatenate([[0.0], np.cumsum(chords)]) / speed
     assert spline.period == pytest.approx(chords.sum() / speed)

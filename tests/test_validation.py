@@ -801,6 +801,12 @@ API_CASES = [
         UnknownNameError,
         ["unknown vehicle 'whale'", "falcon, bluerov2, module:Class"],
     ),
+    (
+        "an RTI feedback on a state that is a string",
+        lambda: _prepared().feedback("ab"),
+        DimensionError,
+        ["x0 must be numeric", "got 'ab'"],
+    ),
 ]
 
 
