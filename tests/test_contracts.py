@@ -352,6 +352,29 @@ def test_a_run_that_blows_up_stops_there_with_infinite_error():
     assert result.final_error(1.0) == np.inf
 
 
+def test_trajectory_csv_holds_every_recorded_value_of_each_step():
+    import csv
+
+    from experiments.results import trajectory_csv
+
+    result = run(RunConfig(controller="nmpc", trajectory="eight", steps=4))
+    rows = list(csv.DictReader(trajectory_csv(result).splitlines()))
+    channels = result.channels
+    assert len(rows) == result.steps + 1  # and the final state
+    for k, row in enumerate(rows[:-1]):
+        assert float(row["t"]) == result.t[k]
+        assert [float(row[n]) for n in channels.states] == list(result.x[k])
+        assert [float(row[n]) for n in channels.forces] == list(result.tau[k])
+        assert [float(row[n]) for n in channels.thrusters] == list(result.thrusts[k])
+        assert float(row["solve_ms"]) == result.solve_ms[k] > 0.0
+        assert int(row["sqp_iter"]) == result.sqp_iter[k]
+        assert int(row["qp_iter"]) == result.qp_iter[k]
+        assert row["status"] == result.status[k]
+        assert float(row["preclip_excess"]) == result.stats[k].preclip_excess
+    assert [float(rows[-1][n]) for n in channels.states] == list(result.x[-1])
+    assert rows[-1]["solve_ms"] == rows[-1]["status"] == ""
+
+
 def test_a_step_without_one_of_the_subproblems_leaves_its_cells_empty():
     import csv
 

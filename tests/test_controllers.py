@@ -369,10 +369,11 @@ def test_the_defaults_are_the_papers_horizon_and_the_given_settings_reach_every_
     settings = SQPSettings(max_iter=7, kkt_tol=1e-5)
     for ctrl in (NMPC(vehicle, reference, settings=settings),
                  DMPC(vehicle, reference, settings=settings),
-                 MDMPC(vehicle, reference, law=law, settings=settings)):
+                 MDMPC(vehicle, reference, law=law, settings=settings),
+                 RDMPC(vehicle, reference, law=law, settings=settings)):
         assert ctrl.horizon == 5
         solvers = ([ctrl.solver] if isinstance(ctrl, NMPC)
-                   else [p.solver for p in ctrl.problems(5)])
+                   else [p.solver for p in ctrl.problems(5)] + [ctrl.centralized(5).solver])
         assert all(s.settings.max_iter == 7 and s.settings.kkt_tol == 1e-5 for s in solvers)
 
 

@@ -142,10 +142,13 @@ def test_the_named_spline_is_a_smooth_closed_loop_the_reference_accepts():
     FalconReference(spline, FALCON, duration=2 * spline.period)  # Assumption 1 holds
 
 
-@pytest.mark.parametrize("radius, rate", [(0.5, 0.4), (3.0, -0.1)])
-def test_a_circle_of_any_positive_radius_keeps_its_radius_and_speed(radius, rate):
-    p, v = Circle(radius=radius, rate=rate).derivatives(np.linspace(0.0, 30.0, 7))[:2]
-    np.testing.assert_allclose(np.linalg.norm(p - Circle(radius=radius).center, axis=1), radius)
+@pytest.mark.parametrize("radius, rate, center", [(0.5, 0.4, (0.0, 0.0)),
+                                                  (3.0, -0.1, (2.0, -1.0))])
+def test_a_circle_of_any_positive_radius_keeps_its_radius_and_speed(radius, rate, center):
+    t = np.linspace(0.0, 30.0, 7)  # s
+    p, v = Circle(radius=radius, rate=rate, center=center).derivatives(t)[:2]
+    np.testing.assert_allclose(p[0], np.add(center, [radius, 0.0]))  # east of its center at t = 0
+    np.testing.assert_allclose(np.linalg.norm(p - center, axis=1), radius)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), radius * abs(rate))
 
 

@@ -259,17 +259,17 @@ def test_sparse_terms_match_the_condensed_cost_and_gradient(horizon):
     assert q.size == horizon * (4 + 6)
 
 
-@pytest.mark.parametrize("n_general", [0, 1])
-def test_sparse_and_condensed_formulations_give_the_same_solution(n_general):
+@pytest.mark.parametrize("n_general, compiled", [(0, True), (1, True), (1, False)])
+def test_sparse_and_condensed_formulations_give_the_same_solution(n_general, compiled):
     ocp, x0, x_ref = falcon_instance("sine", 15, 4.0, x0=[1.0, -0.5, 0.5, 0.2, 0.0, 0.0])
     if n_general:
         ocp = OCP(ocp.dynamics, ocp.horizon, ocp.Q, ocp.R, ocp.P, ocp.lb, ocp.ub, n_general=1)
     G = np.ones((1, 60)) if n_general else None
     g = np.array([-200.0]) if n_general else None
-    dense = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT)
-    banded = solve(
-        ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT, formulation="sparse"
-    )
+    dense = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT,
+                  compiled=compiled)
+    banded = solve(ocp, x0, x_ref, G=G, g=g, backend=accurate_osqp(), settings=TIGHT,
+                   formulation="sparse", compiled=compiled)
     assert dense.status.usable and banded.status.usable
     assert banded.cost == pytest.approx(dense.cost, rel=1e-9)
     np.testing.assert_allclose(banded.U, dense.U, atol=0.05)  # N; the cost is flat there

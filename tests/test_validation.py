@@ -306,6 +306,8 @@ API_CASES = [
     ),
     ("a circle of infinite radius", lambda: Circle(radius=np.inf), InvalidParameterError,
      ["circle radius", "inf"]),
+    ("a circle of zero radius", lambda: Circle(radius=0.0), InvalidParameterError,
+     ["circle radius must be positive (m)", "got 0.0"]),
     (
         "a run's plant error of -100%: no damping left",
         lambda: RunConfig(plant_error=-1.0),
