@@ -426,3 +426,16 @@ def test_osqps_c_set_up_refusing_a_qp_says_why(lower, upper, P, why):
         osqp_c.CWorkspace(sp.csc_matrix(P), np.zeros(2), sp.csc_matrix(np.eye(2)),
                           np.array(lower), np.array(upper), OSQPSettings())
     assert why in str(exc.value) and "check that l <= u" in str(exc.value)
+
+
+@pytest.mark.parametrize("name", available_backends())
+def test_every_backend_solves_a_qp_of_integer_or_fortran_order_arrays_as_its_float_copy(name):
+    integral = (2 * np.eye(3, dtype=int), np.array([3, -3, -2]), -np.ones(3, dtype=int),
+                np.ones(3, dtype=int), np.array([[0, 1, 1]]), np.array([1]))
+    floats = [a.astype(np.float64) for a in integral]
+    expected = make_backend(name).solve(*floats)
+    as_ints = make_backend(name).solve(*integral)
+    fortran = make_backend(name).solve(*(np.asfortranarray(a) for a in floats))
+    assert expected.status is as_ints.status is fortran.status is QPStatus.SOLVED
+    np.testing.assert_allclose(as_ints.x, expected.x, atol=1e-9)
+    np.testing.assert_allclose(fortran.x, expected.x, atol=1e-9)

@@ -76,6 +76,10 @@ class QpsolversBackend:
     def solve(self, H, q, lb, ub, G=None, h=None, x0=None, y0=None) -> QPSolution:
         """Solve one QP; solver exceptions are wrapped in :class:`BackendError`."""
         t0 = time.perf_counter()
+        # float64 throughout: some solvers (quadprog, daqp) fail on integer arrays
+        H, q, lb, ub = (np.asarray(a, dtype=np.float64) for a in (H, q, lb, ub))
+        G = None if G is None else np.asarray(G, dtype=np.float64)
+        h = None if h is None else np.asarray(h, dtype=np.float64)
         P = sp.csc_matrix(H) if self.sparse else H
         Gm = None if G is None else (sp.csc_matrix(G) if self.sparse else G)
         # Infinite bounds are replaced by a large finite one for solvers that need it.
