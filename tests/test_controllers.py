@@ -526,6 +526,16 @@ def test_a_runs_law_and_reference_are_its_own_vehicles_and_it_reports_each_step(
     assert ticks == [1, 1, 1] and (tmp_path / "summary.json").exists()
 
 
+def test_the_backstepping_steps_time_is_its_clocks_difference_in_milliseconds(monkeypatch):
+    from sqpmpc.controllers import bsc
+
+    ticks = iter(range(100))
+    monkeypatch.setattr(bsc.time, "perf_counter", lambda: float(next(ticks)))  # 1 s a reading
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = bsc.BacksteppingController(FalconVehicle(), Backstepping(reference))
+    assert ctrl.command(0.0, np.zeros(6)).stats.solve_ms == 1000.0
+
+
 @pytest.mark.parametrize("controller", ["bsc", "nmpc", "dmpc", "mdmpc", "rdmpc"])
 def test_a_steps_solve_time_lies_within_the_call_that_made_it(controller):
     import time

@@ -17,6 +17,7 @@ from sqpmpc.controllers.base import shift
 from sqpmpc.errors import BackendError
 from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
 from sqpmpc.simulation import simulate
+from sqpmpc.sqp import SQPStatus
 
 
 class FaultyBackend:
@@ -239,25 +240,29 @@ def test_forces_beyond_the_thrusters_reach_apply_the_shifted_plan_while_it_is_va
     np.testing.assert_array_equal(ctrl.assumed.current, shift(assumed))
 
 
+@pytest.mark.parametrize("rti", [True, False])
 @pytest.mark.parametrize("fault, status", [("fail", "fallback:qp_failed"),
                                            ("raise", "fallback:backend_error")])
-def test_an_rti_step_whose_qp_fails_or_raises_applies_the_shifted_plan_and_says_why(fault,
-                                                                                     status):
+def test_an_nmpc_step_whose_qp_fails_or_raises_applies_the_shifted_plan_and_says_why(fault,
+                                                                                      status,
+                                                                                      rti):
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     backend = FaultyBackend(fault, every=10**9)
     ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), backend=backend,
-                rti=True)
+                rti=rti)
     x = np.array([0.5, 0, 0, 0, 0, 0.0])
     first = ctrl.command(0.0, x)
     assert first.stats.status == "ok"
-    # both in ms: the feedback is the centralized subproblem's time, within the step's
-    assert first.stats.extra["feedback_ms"] == pytest.approx(first.stats.subproblems[0].solve_ms)
-    assert first.stats.extra["feedback_ms"] <= first.stats.solve_ms
+    if rti:  # both in ms: the feedback is the centralized subproblem's time, within the step's
+        assert first.stats.extra["feedback_ms"] == pytest.approx(
+            first.stats.subproblems[0].solve_ms)
+        assert first.stats.extra["feedback_ms"] <= first.stats.solve_ms
     plan = ctrl.warm_start(0.1)  # the shifted solution of step 0
     backend.every = 1  # every QP fails (or raises) from now on
     cmd = ctrl.command(0.1, x)
     assert cmd.stats.status == status
+    assert not rti or {"feedback_ms", "prepare_ms"} <= set(cmd.stats.extra)  # kept on failure
     np.testing.assert_allclose(cmd.thrusts, plan[0], atol=1e-9)
 
 
@@ -421,3 +426,24 @@ def test_a_non_finite_command_is_an_infinite_excess_without_a_floating_point_err
             cmd = safe.command(np.array(thrusts), ok, forces=np.array([np.inf, 0, 0]),
                                computed=np.array([np.nan, 0, 0, 0]))
             assert cmd.stats.preclip_excess == np.inf
+
+
+@pytest.mark.parametrize("outcome", ["fail", "raise"])
+def test_dmpcs_first_step_starts_from_the_reference_thrusts_if_the_centralized_solve_fails(
+        outcome):
+    """Step 1 of Algorithm 1 failing: the assumed thrusts are B+ tau_d, clipped."""
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = DMPC(vehicle, reference, horizon=5, law=Backstepping(reference))
+    nmpc = ctrl.centralized(5)
+
+    def failing(*args, **kwargs):
+        if outcome == "raise":
+            raise BackendError("injected fault")
+        result = solve(*args, **kwargs)
+        return dataclasses.replace(result, status=SQPStatus.QP_FAILED)
+
+    solve = nmpc.solver.solve
+    nmpc.solver.solve = failing
+    assumed = ctrl._initialize(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]), 5)
+    np.testing.assert_allclose(assumed.current, vehicle.generalize(nmpc.initial_guess(0.0)))

@@ -602,6 +602,12 @@ API_CASES = [
         ["(N, 9) = ((6,), (5, 4), (5, 9)) for this model", "got ((6,), (5, 4), (3, 9))"],
     ),
     (
+        "a model rolled out from a single input",
+        lambda: DYN.rollout(np.zeros(6), 0.0, np.zeros((5, 9))),
+        DimensionError,
+        ["x0, U and params must have shapes", "got ((6,), (), (5, 9))"],
+    ),
+    (
         "a solve's iteration limit of 0",
         lambda: SQPSolver(_ocp()).solve(np.zeros(6), np.zeros((6, 6)), max_iter=0),
         InvalidParameterError,
