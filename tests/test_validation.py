@@ -138,7 +138,7 @@ API_CASES = [
         "added mass beyond the mass",
         lambda: FalconParameters(X_udot=1.0, m=0.5),
         InvalidParameterError,
-        ["M_udot = m - added mass must be positive"],
+        ["M_udot = m - added mass must be positive", "got -0.5", "keep X_udot below m"],
     ),
     (
         "a sweep over an unknown controller",
@@ -814,6 +814,30 @@ API_CASES = [
         lambda: _prepared().feedback("ab"),
         DimensionError,
         ["x0 must be numeric", "got 'ab'"],
+    ),
+    (
+        "a yaw inertia that its added inertia cancels",
+        lambda: FalconParameters(I_z=2.0, N_rdot=2.0),
+        InvalidParameterError,
+        ["M_rdot = I_z - added mass must be positive", "got 0.0", "keep N_rdot below I_z"],
+    ),
+    (
+        "a sway inertia that its added mass cancels",
+        lambda: FalconParameters(m=100.0, Y_vdot=100.0),
+        InvalidParameterError,
+        ["M_vdot = m - added mass must be positive", "got 0.0", "keep Y_vdot below m"],
+    ),
+    (
+        "a plant error of -100%",
+        lambda: FALCON.with_hydrodynamic_error(-1.0),
+        InvalidParameterError,
+        ["plant error must be greater than -1", "got -1.0"],
+    ),
+    (
+        "a run's horizon beyond the plausible",
+        lambda: RunConfig(horizon=201),
+        InvalidParameterError,
+        ["horizon N = 201 is implausible", "(20.1 s ahead", "pass N <= 200"],
     ),
 ]
 

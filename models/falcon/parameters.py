@@ -43,11 +43,12 @@ class FalconParameters:
                     f"FalconParameters.{name} must be positive, got {getattr(self, name)!r}; "
                     "a negative mass or damping makes the model unstable"
                 )
-        for name, inertia in (("M_udot", "m"), ("M_vdot", "m"), ("M_rdot", "I_z")):
+        for name, inertia, added in (("M_udot", "m", "X_udot"), ("M_vdot", "m", "Y_vdot"),
+                                     ("M_rdot", "I_z", "N_rdot")):
             if getattr(self, name) <= 0.0:
                 raise InvalidParameterError(
-                    f"{name} = {inertia} - added mass must be positive, got {getattr(self, name)!r}"
-                )
+                    f"{name} = {inertia} - added mass must be positive, got "
+                    f"{getattr(self, name)!r}; keep {added} below {inertia}")
 
     @property
     def M_udot(self) -> float:
