@@ -1,5 +1,6 @@
 """The compiled SQP path against the Python one; RTI; the exact Hessian against differences."""
 
+import re
 import warnings
 
 import numpy as np
@@ -336,15 +337,21 @@ def test_a_long_first_compilation_is_announced_once_unless_quiet(announce, monke
 
 
 
-@pytest.mark.parametrize("settings", [
-    SQPSettings(warn=False),  # converged
-    SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False),  # a stalled cut step
-    SQPSettings(max_iter=2, warn=False),  # the iteration limit
-    SQPSettings(step_tol=0.3, warn=False),  # a step below step_tol after the line search
-    SQPSettings(kkt_tol=1e-14, step_tol=1e-3, warn=False),  # a QP's step below step_tol
-], ids=["converged", "stalled", "limit", "small-step", "small-qp-step"])
+_STALLED = r"step \S+ \(alpha \S+\) after \d+ QPs, no further decrease$"
+_ROUNDING = r"predicted decrease \S+ below rounding after \d+ QPs$"
+
+
+@pytest.mark.parametrize("settings, messages", [
+    (SQPSettings(warn=False), r"KKT residual \S+ after \d+ QPs$"),  # converged
+    (SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False),  # no more progress
+     {"condensed": _STALLED, "sparse": _ROUNDING}),
+    (SQPSettings(max_iter=2, warn=False), r"stopped at i_SQP,max = 2$"),  # the iteration limit
+    (SQPSettings(kkt_tol=1e-14, step_tol=1e-3, warn=False),  # a QP's step below step_tol
+     r"step \S+ after \d+ QPs$"),
+], ids=["converged", "stalled", "limit", "small-qp-step"])
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
-def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, formulation):
+def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, messages,
+                                                                     formulation):
     reference = FalconReference(trajectory_by_name("eight"), FALCON, 20.0)
     ocp = centralized_ocp(FalconVehicle(), 8)
     x0 = np.array([0.4, -0.3, 1.0, 0.2, 0.0, 0.1])
@@ -352,9 +359,35 @@ def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, f
     a, b = (SQPSolver(ocp, settings=settings, formulation=formulation,
                       compiled=compiled).solve(x0, x_ref) for compiled in (True, False))
     assert (a.status, a.message, a.sqp_iterations) == (b.status, b.message, b.sqp_iterations)
+    message = messages[formulation] if isinstance(messages, dict) else messages
+    assert re.fullmatch(message, a.message), a.message
     # and with the last QP's multipliers, in the condensed QP's terms
     assert a.duals is not None and b.duals is not None
     np.testing.assert_allclose(a.duals, b.duals, atol=1e-6 * max(1.0, np.abs(a.duals).max()))
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_a_step_that_meets_a_violated_row_and_is_below_step_tol_ends_both_paths_alike(
+        formulation):
+    """The guess solves the OCP with sum(u_0) >= -90 N; the row is now sum(u_0) >= -80 N.
+
+    The first step, taken whole from the infeasible guess, meets the row; being below
+    step_tol, it ends the solve.
+    """
+    base = centralized_ocp(FalconVehicle(), 3)
+    ocp = OCP(base.dynamics, 3, base.Q, base.R, base.P, base.lb, base.ub, n_general=1)
+    G = np.zeros((1, 12))
+    G[0, :4] = -1.0  # the unconstrained optimum's first thrusts sum to -2000 N
+    x_ref = _reference().states(0.1 * np.arange(4), X0)
+    near = SQPSolver(ocp, settings=SQPSettings(warn=False)).solve(X0, x_ref, G=G,
+                                                                 g=np.array([90.0]))
+    assert (G @ near.U.ravel())[0] > 80.0  # the guess violates the new row
+    settings = SQPSettings(step_tol=0.3, warn=False)
+    a, b = (SQPSolver(ocp, settings=settings, formulation=formulation, compiled=compiled).solve(
+        X0, x_ref, G=G, g=np.array([80.0]), U0=near.U) for compiled in (True, False))
+    assert (a.status, a.message) == (b.status, b.message)
+    assert re.fullmatch(r"step \S+ \(alpha 1\) after 1 QPs", a.message), a.message
+    assert (G @ a.U.ravel())[0] <= 80.0 + 1e-4  # N, to OSQP's tolerance
 
 
 def test_osqps_c_set_up_refuses_vectors_of_the_wrong_length():
@@ -412,3 +445,14 @@ def test_a_c_function_is_called_by_address_with_its_arguments_converted_to_its_s
     assert out[0] == 42
     with pytest.raises(TypingError):
         store_without_its_pointer(store.address, np.int32(1), np.int64(2))
+
+
+def test_osqps_c_matrices_point_at_arrays_the_caller_keeps_alive():
+    """The struct holds raw addresses: the converted arrays must outlive it until set-up."""
+    import scipy.sparse as sp
+
+    keep: list = []
+    matrix = sp.csc_matrix(np.array([[1.0, 0.0], [2.0, 3.0]]))  # int64 indices, converted
+    c = osqp_c._csc(matrix, keep)
+    assert [a.ctypes.data for a in keep] == [c.p, c.i, c.x]
+    np.testing.assert_array_equal(keep[2], matrix.data)
