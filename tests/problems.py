@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from models.falcon import FALCON, FalconReference, FalconVehicle
-from models.trajectories import trajectory_by_name
+from models.trajectories import PlanarTrajectory, trajectory_by_name
 from sqpmpc.controllers import centralized_ocp
 
 X0_PAPER = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -43,3 +43,15 @@ def falcon_instance(trajectory="sine", horizon=5, t=0.0, x0=X0_PAPER):
     ocp = centralized_ocp(vehicle, horizon)
     times = t + np.arange(horizon + 1) * vehicle.dt
     return ocp, np.asarray(x0, float), reference.states(times, np.asarray(x0, float))
+
+
+class Accelerating(PlanarTrajectory):
+    """x_d = t + 0.005 t^2 (m) along y_d = 0: a reference whose speed grows, 1 + 0.01 t m/s."""
+
+    name = "accelerating"
+
+    def derivatives(self, t):
+        t = np.asarray(t, dtype=np.float64)
+        D = np.zeros((4, t.size, 2))
+        D[0, :, 0], D[1, :, 0], D[2, :, 0] = t + 0.005 * t**2, 1.0 + 0.01 * t, 0.01
+        return D

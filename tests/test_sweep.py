@@ -12,7 +12,7 @@ from experiments.results import FINAL_WINDOW
 from experiments.sweep import ROWS_FILE, TIMING_COLUMNS, SweepDesign, load_rows, read_table, sweep
 from models.falcon import FALCON, TAU_MAX, Backstepping, FalconReference, FalconVehicle, step
 from models.falcon.backstepping import reference_bounds, theorem3_condition
-from models.trajectories import Sinusoid
+from models.trajectories import Sinusoid, trajectory_by_name
 from sqpmpc.controllers import BacksteppingController
 from sqpmpc.errors import InvalidParameterError, UnknownNameError
 from sqpmpc.simulation import simulate
@@ -406,3 +406,15 @@ def test_an_unknown_results_format_is_refused_before_any_run(tmp_path):
                                                "auto, parquet, csv"):
         sweep(SMALL, tmp_path, workers=1, fmt="xml", plots=False)
     assert not (tmp_path / ROWS_FILE).exists()
+
+
+def test_theorem_3_is_evaluated_with_the_reference_bounds_over_the_runs_window():
+    """A reference that speeds up: over 200 steps of 0.1 s its speed peaks at 1.2 m/s."""
+    from experiments.sweep import theorem3_on
+
+    x_d0, condition = theorem3_on("tests.problems:Accelerating", 200)
+    reference = FalconReference(trajectory_by_name("tests.problems:Accelerating"), FALCON, 21.0)
+    law = Backstepping(reference, FALCON)
+    x0 = x_d0 + np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0])
+    expected = theorem3_condition(law, x0, TAU_MAX, (1.2, 0.01))  # max speed, acceleration
+    assert condition(x0).lhs == pytest.approx(expected.lhs, rel=1e-4)

@@ -160,6 +160,12 @@ API_CASES = [
         ["eps_abs must be positive", "-1e-06"],
     ),
     (
+        "an OSQP tolerance of 0",
+        lambda: make_backend("osqp", eps_rel=0.0),
+        InvalidParameterError,
+        ["eps_rel must be positive", "got 0.0"],
+    ),
+    (
         "an infinite OSQP tolerance",
         lambda: make_backend("osqp", eps_rel=np.inf),
         InvalidParameterError,
