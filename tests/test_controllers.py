@@ -414,6 +414,19 @@ def test_a_vehicles_own_weights_are_the_ones_its_controllers_use():
     assert (FalconVehicle().Q == Q_PAPER).all() and (FalconVehicle().P == P_PAPER).all()
 
 
+def test_the_defaults_are_the_settings_of_section_5_in_docs_model_md():
+    """Typed from docs/model.md's table, not read from the code."""
+    vehicle = FalconVehicle()
+    assert vehicle.dt == 0.1 and vehicle.thrust_limit == 500.0 and vehicle.r_weight == 1e-4
+    assert vehicle.force_limit == pytest.approx(318.0, abs=0.5)  # tau_max, N
+    np.testing.assert_array_equal(np.diag(vehicle.Q), [1e5, 1e5, 1e3, 1e2, 1e2, 1e2])
+    np.testing.assert_array_equal(np.diag(vehicle.P), [1e3, 1e3, 1e2, 10, 10, 10])
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    rdmpc = RDMPC(vehicle, reference, law=Backstepping(reference))
+    assert (rdmpc.horizon, rdmpc.t_max, rdmpc.i_max_initial, rdmpc.alpha) == (5, 0.1, 500, 0.5)
+    assert (rdmpc.delta_i1, rdmpc.delta_i2, rdmpc.deadline_fraction) == (10, 10, 0.5)
+
+
 @pytest.mark.parametrize("backend, formulation, hessian", [("clarabel", "condensed", "exact"),
                                                            ("osqp", "sparse", "gauss-newton")])
 @pytest.mark.parametrize("controller", ["nmpc", "dmpc", "mdmpc", "rdmpc"])
