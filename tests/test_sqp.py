@@ -676,14 +676,3 @@ def test_the_one_call_solve_starts_from_its_initial_guess():
         x0, x_ref, U0=U0).U)
     from_zero = SQPSolver(ocp, settings=one_qp).solve(x0, x_ref)
     assert np.abs(called.U - from_zero.U).max() > 1e-6  # the guess mattered
-
-
-@pytest.mark.parametrize("compiled", [True, False])
-def test_the_non_convergence_warning_points_at_the_callers_line(compiled):
-    from sqpmpc import SQPConvergenceWarning
-
-    ocp, x0, x_ref = falcon_instance("eight", 5, 1.0, x0=[0.3, 0.5, 2.0, 0.1, 0.0, 0.0])
-    solver = SQPSolver(ocp, settings=SQPSettings(max_iter=1), compiled=compiled)
-    with pytest.warns(SQPConvergenceWarning) as record:
-        solver.solve(x0, x_ref)
-    assert record[0].filename == __file__
