@@ -390,13 +390,21 @@ def test_every_backend_solves_a_qp_with_a_row_and_gives_its_multipliers_or_none(
         np.testing.assert_allclose(solution.y, [-2.0, 2.0, 0.0, 1.5], atol=1e-4)
 
 
-@pytest.mark.parametrize("answer, fragment", [
-    ([-1.0, 1.0, 0.6], "violates the constraints by"),  # the row: x3 <= 0.5
-    ([-1.0, 1.2, 0.5], "violates the constraints by"),  # the box: x2 <= 1
-    ([-1.0, 1.0, 0.5], "solved"),
+@pytest.mark.parametrize("scale, answer, fragment", [
+    (1.0, [-1.0, 1.0, 0.6], "violates the constraints by"),  # the row: x3 <= 0.5
+    (1.0, [-1.0, 1.2, 0.5], "violates the constraints by"),  # the box: x2 <= 1
+    (1.0, [-1.0, 1.0, 0.5], "solved"),
+    (10.0, [-10.0, 10.0 + 5e-6, 5.0], "solved"),  # 4.5e-7 of 1 + |ub|: within 1e-6
+    (10.0, [-10.0 - 5e-6, 10.0, 5.0], "solved"),
+    (10.0, [-10.0, 10.0, 5.0 + 5e-6], "solved"),
+    (10.0, [-10.0, 10.0 + 5e-5, 5.0], "violates the constraints by"),  # 4.5e-6: beyond
 ])
-def test_a_qpsolvers_answer_beyond_a_row_or_a_bound_is_a_failure(monkeypatch, answer, fragment):
-    """The solver says found; its answer is checked against every bound and row."""
+def test_a_qpsolvers_answer_beyond_a_row_or_a_bound_is_a_failure(monkeypatch, scale, answer,
+                                                                 fragment):
+    """The solver says found; its answer is checked against every bound and row.
+
+    A violation counts relative to 1 + |bound|, so the QP is posed at two scales.
+    """
     import qpsolvers
 
     from sqpmpc.qp import qpsolvers_backend
@@ -407,7 +415,9 @@ def test_a_qpsolvers_answer_beyond_a_row_or_a_bound_is_a_failure(monkeypatch, an
         return sol
 
     monkeypatch.setattr(qpsolvers_backend.qpsolvers, "solve_problem", found)
-    solution = qpsolvers_backend.QpsolversBackend("osqp").solve(*_box_and_row_qp())
+    H, q, lb, ub, G, h = _box_and_row_qp()
+    solution = qpsolvers_backend.QpsolversBackend("osqp").solve(H, q, scale * lb, scale * ub,
+                                                                G, scale * h)
     assert solution.status.usable == (fragment == "solved"), solution.message
     assert fragment in solution.message
 

@@ -132,6 +132,7 @@ def test_rti_feedback_at_the_prepared_state_is_one_full_sqp_step(formulation):
     rti.prepare(x0, x_ref, U0=U)
     result = rti.feedback(x0)
     assert result.sqp_iterations == 1 and result.status.value == "max_iterations"
+    assert result.message == "real-time iteration: one QP"
     # min_alpha = 1 forbids any cut of the step: one full Newton-type step
     full = SQPSolver(ocp, _tight(), SQPSettings(min_alpha=1.0, step_tol=1e-14, kkt_tol=1e-16,
                                                 warn=False), formulation=formulation)
