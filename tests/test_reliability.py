@@ -238,6 +238,9 @@ def test_forces_beyond_the_thrusters_reach_apply_the_shifted_plan_while_it_is_va
     assert cmd.stats.preclip_excess > 0  # the computed command was beyond the limit
     np.testing.assert_allclose(cmd.thrusts, vehicle.allocate(assumed[0]), atol=1e-12)
     np.testing.assert_array_equal(ctrl.assumed.current, shift(assumed))
+    # the refused step is still recorded whole: each subsystem's contraction row (mDMPC)
+    assert len(ctrl.last_step.contraction) == (3 if kind is MDMPC else 0)
+    assert ctrl.last_step.solution is None  # not applied
 
 
 @pytest.mark.parametrize("rti", [True, False])
