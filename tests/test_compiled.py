@@ -362,6 +362,8 @@ def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, m
     assert (a.status, a.message, a.sqp_iterations) == (b.status, b.message, b.sqp_iterations)
     message = messages[formulation] if isinstance(messages, dict) else messages
     assert re.fullmatch(message, a.message), a.message
+    if cut := re.match(r"step (\S+) \(alpha (\S+)\)", a.message):  # the step alpha |dz|:
+        assert float(cut[1]) <= 2.0 * float(cut[2])  # |dz| <= 2 half ranges inside the box
     # and with the last QP's multipliers, in the condensed QP's terms
     assert a.duals is not None and b.duals is not None
     np.testing.assert_allclose(a.duals, b.duals, atol=1e-6 * max(1.0, np.abs(a.duals).max()))

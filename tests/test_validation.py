@@ -750,6 +750,12 @@ API_CASES = [
         ["g must have shape (2,)", "got (3,)"],
     ),
     (
+        "row bounds that are a string, unchecked",
+        lambda: _solve(n_general=2, G=np.ones((2, 20)), g="ab", check=False),
+        DimensionError,
+        ["g must be numeric", "got 'ab'"],
+    ),
+    (
         "row bounds that are a string",
         lambda: _solve(n_general=2, G=np.ones((2, 20)), g="ab"),
         DimensionError,
