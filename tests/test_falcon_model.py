@@ -148,9 +148,10 @@ def test_the_default_model_is_the_whole_vehicle_driven_by_generalized_forces(met
         np.testing.assert_allclose(X[k + 1], step(X[k], U[k], FALCON, 0.1, method), rtol=1e-14)
 
 
+@pytest.mark.parametrize("dt, method", [(0.1, "euler"), (0.05, "euler"), (0.05, "rk4")])  # s
 @pytest.mark.parametrize("steps", [1, 5])  # not 3: the rows of tau, not its columns
-def test_the_vehicles_rollout_under_forces_is_its_step_repeated(steps):
-    vehicle = FalconVehicle()
+def test_the_vehicles_rollout_under_forces_is_its_step_repeated(steps, dt, method):
+    vehicle = FalconVehicle(dt=dt, method=method)
     tau = np.linspace([40.0, -20.0, 5.0], [-30.0, 10.0, -8.0], steps)  # N, N, N m
     x = np.array([0.2, -0.1, 0.5, 0.3, 0.0, 0.05])
     X = vehicle.rollout(x, tau)
