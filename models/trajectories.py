@@ -172,10 +172,11 @@ def trajectory_by_name(name: str) -> PlanarTrajectory:
     ``module:Class`` (for example ``models.bluerov2:PoolSine``) imports a trajectory class
     of your own and builds it with its defaults.
     """
+    names = [*TRAJECTORIES, "spline"]
     if not isinstance(name, str):
         raise InvalidParameterError(f"a trajectory name must be a string, got "
                                     f"{type(name).__name__} {name!r}; pass one of "
-                                    f"{', '.join([*TRAJECTORIES, 'spline'])} or module:Class")
+                                    f"{', '.join(names)} or module:Class")
     if ":" in name:
         trajectory = load_class(name, "trajectory")()
         if not isinstance(trajectory, PlanarTrajectory):
@@ -185,5 +186,5 @@ def trajectory_by_name(name: str) -> PlanarTrajectory:
     if name == "spline":
         return ClosedSpline([[0, 0], [3, 1], [5, 0], [3, -2], [0, -1]])
     if name not in TRAJECTORIES:
-        raise unknown_name("trajectory", name, [*TRAJECTORIES, "spline"])
+        raise unknown_name("trajectory", name, names)
     return TRAJECTORIES[name]()

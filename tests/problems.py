@@ -7,6 +7,8 @@ import numpy as np
 from models.falcon import FALCON, FalconReference, FalconVehicle
 from models.trajectories import PlanarTrajectory, trajectory_by_name
 from sqpmpc.controllers import centralized_ocp
+from sqpmpc.errors import BackendError
+from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
 
 X0_PAPER = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
 
@@ -55,3 +57,25 @@ class Accelerating(PlanarTrajectory):
         D = np.zeros((4, t.size, 2))
         D[0, :, 0], D[1, :, 0], D[2, :, 0] = t + 0.005 * t**2, 1.0 + 0.01 * t, 0.01
         return D
+
+
+class FaultyBackend:
+    """Native OSQP that raises, fails or returns garbage on chosen calls."""
+
+    def __init__(self, mode, every=3):
+        self.inner = OSQPBackend()
+        self.name, self.eps = "faulty", self.inner.eps
+        self.phase_time = self.inner.phase_time
+        self.mode, self.every, self.calls, self.faults = mode, every, 0, 0
+
+    def solve(self, *args, **kwargs):
+        self.calls += 1
+        if self.calls % self.every:
+            return self.inner.solve(*args, **kwargs)
+        self.faults += 1
+        if self.mode == "raise":
+            raise BackendError("injected fault")
+        if self.mode == "fail":
+            return QPSolution(None, None, QPStatus.FAILED, 0, "injected failure")
+        n = args[1].size
+        return QPSolution(np.full(n, np.nan), None, QPStatus.SOLVED, 1, "garbage")

@@ -15,31 +15,11 @@ from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC
 from sqpmpc.controllers.base import shift
 from sqpmpc.errors import BackendError
-from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
+from sqpmpc.qp import OSQPBackend
 from sqpmpc.simulation import simulate
 from sqpmpc.sqp import SQPStatus
 
-
-class FaultyBackend:
-    """Native OSQP that raises, fails or returns garbage on chosen calls."""
-
-    def __init__(self, mode, every=3):
-        self.inner = OSQPBackend()
-        self.name, self.eps = "faulty", self.inner.eps
-        self.phase_time = self.inner.phase_time
-        self.mode, self.every, self.calls, self.faults = mode, every, 0, 0
-
-    def solve(self, *args, **kwargs):
-        self.calls += 1
-        if self.calls % self.every:
-            return self.inner.solve(*args, **kwargs)
-        self.faults += 1
-        if self.mode == "raise":
-            raise BackendError("injected fault")
-        if self.mode == "fail":
-            return QPSolution(None, None, QPStatus.FAILED, 0, "injected failure")
-        n = args[1].size
-        return QPSolution(np.full(n, np.nan), None, QPStatus.SOLVED, 1, "garbage")
+from .problems import FaultyBackend
 
 
 def _assert_safe(result):

@@ -17,13 +17,12 @@ from sqpmpc.qp import (
     OSQPBackend,
     OSQPSettings,
     QPSolution,
-    QPStatus,
     available_backends,
     make_backend,
 )
 from sqpmpc.sparse import sparse_terms
 
-from .problems import LinearDynamics, falcon_instance
+from .problems import FaultyBackend, LinearDynamics, falcon_instance
 
 TIGHT = SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False)
 
@@ -423,20 +422,6 @@ def test_an_rti_whose_hessian_overflows_while_its_gradient_stays_finite_is_a_fai
     np.testing.assert_array_equal(r.U, U0)
 
 
-class _FailingBackend:
-    """A backend whose every QP fails; it counts its calls."""
-
-    name, eps = "failing", 1e-6
-
-    def __init__(self):
-        self.phase_time = {"update": 0.0, "solve": 0.0}
-        self.calls = 0
-
-    def solve(self, *args, **kwargs):
-        self.calls += 1
-        return QPSolution(None, None, QPStatus.FAILED, 0, "injected failure")
-
-
 @pytest.mark.parametrize("bound", [0.5, 100.0, 2000.0])  # N; |g| below and above 1
 def test_a_guess_on_a_rows_boundary_meets_it_whatever_the_rows_size(bound):
     """sum(u_0) <= bound with the guess's first thrusts summing to it exactly.
@@ -449,7 +434,7 @@ def test_a_guess_on_a_rows_boundary_meets_it_whatever_the_rows_size(bound):
     G[0, :4] = 1.0
     U0 = np.full((2, 4), bound / 4)
     x0 = np.array([0.5, 0, 0, 0, 0, 0.0])
-    solver = SQPSolver(ocp, _FailingBackend(), SQPSettings(warn=False))
+    solver = SQPSolver(ocp, FaultyBackend("fail", every=1), SQPSettings(warn=False))
     r = solver.solve(x0, np.zeros((3, 6)), G=G, g=np.array([bound]), U0=U0)
     assert r.status is SQPStatus.QP_FAILED
     assert r.message == "QP 1 failed: injected failure"
@@ -645,7 +630,6 @@ def test_the_python_loops_phases_sum_over_its_iterations(formulation, monkeypatc
 
 def test_a_backend_that_gives_no_multipliers_still_converges_to_the_optimum():
     """Without duals the KKT test falls back on the QP's own stationarity, S H S dz."""
-    from sqpmpc.qp import QPSolution
 
     class NoDuals:
         name, eps = "no-duals", 1e-9

@@ -142,7 +142,7 @@ API_CASES = [
     ),
     (
         "a sweep over an unknown controller",
-        lambda: __import__("experiments.sweep", fromlist=["SweepDesign"]).SweepDesign(
+        lambda: _sweep(
             controllers=("lqr",)),
         UnknownNameError,
         ["controller", "'lqr'", "nmpc"],
@@ -499,7 +499,7 @@ API_CASES = [
     ),
     (
         "a sweep's unknown contraction form",
-        lambda: __import__("experiments.sweep", fromlist=["SweepDesign"]).SweepDesign(
+        lambda: _sweep(
             contraction="sideways"),
         UnknownNameError,
         ["unknown contraction form 'sideways'", "sampled, paper"],
@@ -676,7 +676,7 @@ API_CASES = [
     ),
     (
         "a sweep over a horizon of 0",
-        lambda: __import__("experiments.sweep", fromlist=["SweepDesign"]).SweepDesign(
+        lambda: _sweep(
             horizons=(5, 0)),
         InvalidParameterError,
         ["horizon N must be an integer >= 1", "got 0"],

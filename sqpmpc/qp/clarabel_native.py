@@ -78,8 +78,8 @@ class ClarabelBackend:
         """The fixed patterns: P's upper triangle, and A's columns ``[e_j; -e_j; G[:, j]]``."""
         rows, cols = np.triu_indices(n)
         order = np.lexsort((rows, cols))  # CSC order
-        self._triu = (rows[order], cols[order])
-        self._P_pattern = (rows[order], np.concatenate([[0], np.cumsum(np.arange(1, n + 1))]))
+        self._triu = (rows[order], cols[order])  # P's rows are the first of the two
+        self._P_indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
         rows_of = np.empty((n, 2 + m), dtype=np.int64)  # row j: the rows of A's column j
         rows_of[:, 0], rows_of[:, 1] = np.arange(n), n + np.arange(n)  # I, -I
         rows_of[:, 2:] = 2 * n + np.arange(m)  # G, every entry
@@ -104,7 +104,7 @@ class ClarabelBackend:
             if self._shape != (n, m):
                 self._set_up(n, m)
                 P_values, A_values = self._values(H, G, m)
-                P = sp.csc_matrix((P_values, *self._P_pattern), shape=(n, n))
+                P = sp.csc_matrix((P_values, self._triu[0], self._P_indptr), shape=(n, n))
                 A = sp.csc_matrix((A_values, *self._A_pattern), shape=(2 * n + m, n))
                 cones = [self._clarabel.NonnegativeConeT(2 * n + m)]
                 self._solver = self._clarabel.DefaultSolver(P, q, A, b, cones, self.settings)
