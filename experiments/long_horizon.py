@@ -23,7 +23,7 @@
    step, each against the one before: what one pass leaves of the fixed point's tracking.
 
 ``--quick`` runs DMPC at N = 20 on Case I and the Jacobi spectral radius at N = 10 and 40,
-what ``tests/test_long_horizon.py`` checks.
+what ``tests/experiments/test_long_horizon.py`` checks.
 """
 
 from __future__ import annotations

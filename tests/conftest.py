@@ -3,7 +3,7 @@
 ``ci`` (the default profile) draws the same examples on every run, so a red CI is
 reproducible; ``explore`` draws new ones on each run:
 
-    python -m pytest --hypothesis-profile=explore tests/test_reliability.py
+    python -m pytest --hypothesis-profile=explore tests/controllers/test_reliability.py
 
 Tests marked ``slow`` (the 10 000-step fuzz, the full paper and bench) run with
 ``--slow``; without it each has a quick version in the default suite.

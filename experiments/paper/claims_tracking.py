@@ -2,7 +2,7 @@
 
 Each builder takes plain measures keyed by ``(controller, case[, N])`` and returns a
 :class:`~experiments.paper.verdicts.Claim`, so the verdict logic is tested on numbers
-made by hand (tests/test_claims.py).
+made by hand (tests/experiments/test_claims.py).
 """
 
 from __future__ import annotations

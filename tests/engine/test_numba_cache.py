@@ -14,7 +14,7 @@ import pytest
 
 from sqpmpc.numba_cache import source_hash
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 INIT = """
 import os

@@ -1,4 +1,4 @@
-"""The SQP engine: condensing, closed forms, an independent NLP solver, backends (issue 3)."""
+"""The SQP engine: condensing, closed forms, an independent NLP solver, backends."""
 
 import os
 import warnings
@@ -21,8 +21,7 @@ from sqpmpc.qp import (
     make_backend,
 )
 from sqpmpc.sparse import sparse_terms
-
-from .problems import FaultyBackend, LinearDynamics, falcon_instance
+from tests.problems import FaultyBackend, LinearDynamics, falcon_instance
 
 TIGHT = SQPSettings(max_iter=200, kkt_tol=1e-10, step_tol=1e-12, warn=False)
 

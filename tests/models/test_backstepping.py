@@ -1,4 +1,4 @@
-"""Backstepping law (23), V (24), Vdot (25) and the BSC closed loop (issue 2, item 3)."""
+"""Backstepping law (23), V (24), Vdot (25) and the BSC closed loop."""
 
 import numpy as np
 import pytest

@@ -206,7 +206,7 @@ def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, mo
     ],
 )
 def test_bad_designs_are_rejected(changes, error, fragment):
-    from .test_validation import says
+    from tests.engine.test_validation import says
 
     with pytest.raises(error) as exc:
         SweepDesign(**changes)
@@ -258,7 +258,7 @@ def test_a_sweep_killed_mid_run_resumes_to_the_rows_of_an_uninterrupted_one(tmp_
     full, killed = tmp_path / "full", tmp_path / "killed"
     assert main([*args, "--out", str(full)]) == 0
     command = [sys.executable, "-m", "experiments.cli", *args, "--out", str(killed)]
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     child = subprocess.Popen(command, cwd=root, start_new_session=True,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
@@ -484,7 +484,7 @@ def test_a_sweep_folder_written_by_an_earlier_version_resumes_without_running(tm
     import shutil
     from pathlib import Path
 
-    old = Path(__file__).parent / "data" / "sweep-0.1.0"
+    old = Path(__file__).parents[1] / "data" / "sweep-0.1.0"
     shutil.copytree(old, tmp_path, dirs_exist_ok=True)
     design = SweepDesign(controllers=("bsc", "mdmpc"), backends=("osqp", "no-such-solver"),
                          seeds=1, steps=5)

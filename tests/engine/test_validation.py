@@ -1,4 +1,4 @@
-"""Every bad input at the boundaries gets a package error: expected, given, fix (issue 7)."""
+"""Every bad input at the boundaries gets a package error: expected, given, fix."""
 
 import re
 
@@ -29,8 +29,7 @@ from sqpmpc.ocp import OCP
 from sqpmpc.qp import make_backend
 from sqpmpc.simulation import simulate
 from sqpmpc.sqp import SQPSettings, SQPSolver
-
-from .problems import LinearDynamics
+from tests.problems import LinearDynamics
 
 VEHICLE = FalconVehicle()
 REFERENCE = FalconReference(trajectory_by_name("sine"), FALCON)

@@ -1,4 +1,4 @@
-"""The four MPC controllers in closed loop (issue 4)."""
+"""The four MPC controllers in closed loop."""
 
 import dataclasses
 
@@ -576,7 +576,7 @@ class RecordingVehicle(FalconVehicle):
 def test_a_run_builds_its_vehicle_with_its_own_sampling_time_and_discretization():
     RecordingVehicle.built.clear()
     config = RunConfig(controller="nmpc", steps=2, horizon=3, dt=0.05, method="rk4",
-                       vehicle="tests.test_controllers:RecordingVehicle")
+                       vehicle="tests.controllers.test_controllers:RecordingVehicle")
     meta = run(config).meta
     assert RecordingVehicle.built == [{"dt": 0.05, "method": "rk4"}]
     assert (meta["dt"], meta["method"], meta["vehicle"]) == (0.05, "rk4", config.vehicle)
@@ -593,7 +593,8 @@ class HeavyVehicle(FalconVehicle):
 def test_a_runs_law_and_reference_are_its_own_vehicles_and_it_reports_each_step(tmp_path):
     from experiments.runs import run_and_write
 
-    config = RunConfig(controller="bsc", steps=3, vehicle="tests.test_controllers:HeavyVehicle",
+    config = RunConfig(controller="bsc", steps=3,
+                       vehicle="tests.controllers.test_controllers:HeavyVehicle",
                        initial_state=(0.05, -0.05, 0.0, 0.0, 0.0, 0.0))
     ticks: list[int] = []
     result = run(config, ticks.append)
@@ -732,8 +733,7 @@ def test_a_run_configs_parallel_choice_reaches_dmpc(parallel):
 def test_a_subproblems_statistics_are_its_solves():
     from sqpmpc import SQPSolver
     from sqpmpc.controllers.nmpc import subproblem_stats
-
-    from .problems import falcon_instance
+    from tests.problems import falcon_instance
 
     ocp, x0, x_ref = falcon_instance("sine", 5, 0.0)
     result = SQPSolver(ocp).solve(x0, x_ref)

@@ -1,4 +1,4 @@
-"""Faults in the closed loop give safe commands, never NaN or excess thrust (issue 7)."""
+"""Faults in the closed loop give safe commands, never NaN or excess thrust."""
 
 import dataclasses
 
@@ -18,8 +18,7 @@ from sqpmpc.errors import BackendError
 from sqpmpc.qp import OSQPBackend
 from sqpmpc.simulation import simulate
 from sqpmpc.sqp import SQPStatus
-
-from .problems import FaultyBackend, ReadingClock
+from tests.problems import FaultyBackend, ReadingClock
 
 
 def _assert_safe(result):

@@ -1,4 +1,4 @@
-"""The sqpmpc command and its result files (issues 2-4)."""
+"""The sqpmpc command and its result files."""
 
 import csv
 import json
@@ -143,7 +143,7 @@ def test_solve_prints_json(capsys):
             "not installed",
         ),
         (["simulate", "--plant-error", "-3", "--out", "x"], "greater than -1"),
-        # malformed values (issue 7)
+        # malformed values
         (["simulate", "--steps", "ten", "--out", "x"], "invalid int value: 'ten'"),
         (["simulate", "--dt", "0", "--out", "x"], "dt"),
         (["simulate", "--plant-error", "nan", "--out", "x"], "plant error"),

@@ -26,7 +26,7 @@ from experiments.bench.progress import Progress, Work
 from experiments.bench.records import as_json, from_json
 from experiments.bench.stats import Spread
 
-RECORDED_ACADOS = Path(__file__).parent / "data" / "bench_acados.json"
+RECORDED_ACADOS = Path(__file__).parents[1] / "data" / "bench_acados.json"
 
 
 def spread(median, iqr=0.0, p95=None, count=10):

@@ -15,7 +15,7 @@ import pytest
 from experiments import cli, console
 from sqpmpc import compiled
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class Terminal(io.StringIO):

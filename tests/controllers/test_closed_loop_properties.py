@@ -1,4 +1,4 @@
-"""Properties that catch single-line bugs (issue 20): the plant, the law's gains, the search."""
+"""Properties that catch single-line bugs: the plant, the law's gains, the search."""
 
 import dataclasses
 import json

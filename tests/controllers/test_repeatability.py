@@ -140,7 +140,7 @@ def test_a_wall_clock_rdmpc_in_a_fresh_cache_does_not_fall_back_at_its_first_ste
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     command = [sys.executable, "-m", "experiments.cli", "simulate", "--controller", "rdmpc",
                "--clock", "wall", "--steps", "5", "--quiet", "--out", str(tmp_path / "run")]

@@ -1,4 +1,4 @@
-"""Reference augmentation (6), reference thrust (17), Assumption 1 (issue 2, item 2)."""
+"""Reference augmentation (6), reference thrust (17), Assumption 1."""
 
 import numpy as np
 import pytest

@@ -4,7 +4,7 @@ Case I, 100 steps, the paper's settings (rDMPC with t_max = 10 s, so that no tim
 change its path). The files are ``tests/data/golden/<controller>.csv``, trajectory.csv
 without its timing column. After a change that is meant to move them, regenerate with
 
-    python -m tests.golden --write
+    python -m tests.controllers.golden --write
 
 and say in the commit why they moved.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 from experiments.results import trajectory_csv
 from experiments.runs import RunConfig, run
 
-FOLDER = Path(__file__).parent / "data" / "golden"
+FOLDER = Path(__file__).parents[1] / "data" / "golden"
 CONTROLLERS = ("bsc", "nmpc", "dmpc", "mdmpc", "rdmpc")
 #: Columns that measure the machine, not the algorithm.
 TIMING = ("solve_wall_ms",)
@@ -54,5 +54,5 @@ def write() -> None:
 
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
-        raise SystemExit("usage: python -m tests.golden --write")
+        raise SystemExit("usage: python -m tests.controllers.golden --write")
     write()

@@ -1,7 +1,7 @@
 """The distributed subproblems against an independent statement of them.
 
-tests/oracle_subproblems.py restates DMPC's (13)-(15) and mDMPC's (18)-(20), in the
-project's discrete form, from the paper and SPEC.md alone, and solves them with scipy.
+tests/controllers/oracle_subproblems.py restates DMPC's (13)-(15) and mDMPC's (18)-(20), in the
+project's discrete form, from the paper and docs/model.md alone, and solves them with scipy.
 Here, at seeded random points per vehicle and case (t on the sampling grid, x near the
 reference, assumed thrusts near the reference thrust, N drawn from {5, 10, 20}), the
 project's solution of each subproblem, on the compiled OSQP path and on the plain
@@ -31,7 +31,7 @@ from sqpmpc import SQPSettings
 from sqpmpc.controllers import DMPC, MDMPC
 from sqpmpc.controllers.distributed import AssumedThrusts
 from sqpmpc.qp import OSQPBackend, OSQPSettings
-from tests import oracle_subproblems as o
+from tests.controllers import oracle_subproblems as o
 
 #: Largest relative cost gap (J(F_project) - J(F_oracle)) / J(F_oracle).
 GAP = 1e-6
@@ -332,7 +332,7 @@ def test_mdmpc_subproblems_reach_the_oracles_optimum(name, form, path):
 @pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("name", CASES)
 def test_own_assumed_column_changes_nothing(name, path):
-    """SPEC: the subsystem's own assumed force enters only as the warm start."""
+    """docs/model.md: the subsystem's own assumed force enters only as the warm start."""
     c = CASES[name].craft()
     vehicle, reference, law = project(name)
     rng = np.random.default_rng(11)

@@ -16,7 +16,7 @@ from sqpmpc.controllers.status import (
 from sqpmpc.errors import InvalidParameterError
 from sqpmpc.sqp import SQPStatus
 
-ENGINE = pathlib.Path(__file__).resolve().parents[1] / "sqpmpc"
+ENGINE = pathlib.Path(__file__).resolve().parents[2] / "sqpmpc"
 
 
 @pytest.mark.parametrize("status", [OK, RELAXED, *(fallback(r) for r in Fallback)])

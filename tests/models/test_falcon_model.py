@@ -1,4 +1,4 @@
-"""The Falcon model: parameters, dynamics, Jacobians, allocation (issue 2, item 1)."""
+"""The Falcon model: parameters, dynamics, Jacobians, allocation."""
 
 import numpy as np
 import pytest

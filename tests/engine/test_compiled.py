@@ -469,8 +469,8 @@ def test_a_process_with_a_warm_cache_loads_every_entry_and_solves_alike():
     from . import cache_worker
 
     here = json.loads(json.dumps(cache_worker.outcomes()))  # fills the cache if it was cold
-    child = subprocess.run([sys.executable, "-m", "tests.cache_worker"],
-                           cwd=Path(__file__).resolve().parents[1], capture_output=True,
+    child = subprocess.run([sys.executable, "-m", "tests.engine.cache_worker"],
+                           cwd=Path(__file__).resolve().parents[2], capture_output=True,
                            text=True, timeout=900)
     assert child.returncode == 0, child.stderr[-2000:]
     assert json.loads(child.stdout.strip().splitlines()[-1]) == here

@@ -1,14 +1,14 @@
 """The distributed subproblems as CasADi NLPs solved by IPOPT: a second oracle.
 
-The statement is written again here, in CasADi, from the paper and SPEC.md: the model
+The statement is written again here, in CasADi, from the paper and docs/model.md: the model
 (2), (4) with explicit Euler, the references (6) and (17) with their time derivatives
 taken by CasADi's automatic differentiation (not by the hand-derived formulas of
-tests/oracle_subproblems.py), the backstepping law (23), V (24), Vdot (25), the costs of
+tests/controllers/oracle_subproblems.py), the backstepping law (23), V (24), Vdot (25), the costs of
 (13a)-(15a) and (18a)-(20a) and the contraction conditions ((18d)-(20d), and the
 sampled-data form of docs/distributed.md) as nonlinear constraints on F(0).
 
-At a few of the seeded points of tests/test_subproblem_oracles.py, the project's solution
-on each path must cost at most 1e-6 relatively more than IPOPT's optimum, in this file's
+At a few of the seeded points of tests/controllers/test_subproblem_oracles.py, the project's
+solution on each path must cost at most 1e-6 relatively more than IPOPT's optimum, in this file's
 cost, and meet this file's constraints; IPOPT's optimum must agree with the scipy
 oracle's. An mDMPC subproblem is posed given the earlier solutions the project passed
 on. Subproblems whose condition the project relaxed (no F(0) in the box meets it) are
@@ -24,8 +24,8 @@ import pytest
 
 ca = pytest.importorskip("casadi")
 
-from tests import oracle_subproblems as o  # noqa: E402
-from tests import test_subproblem_oracles as base  # noqa: E402
+from tests.controllers import oracle_subproblems as o  # noqa: E402
+from tests.controllers import test_subproblem_oracles as base  # noqa: E402
 
 #: Points per case taken from the default suite's.
 POINTS = 3

@@ -1,6 +1,6 @@
 """Malformed calls into the engine API, run in a child process by test_malformed.py.
 
-``python -m tests.malformed_worker CALLS SEED`` makes CALLS seeded malformed calls: wrong
+``python -m tests.engine.malformed_worker CALLS SEED`` makes CALLS seeded malformed calls: wrong
 shapes (also with ``check=False``, which skips validation but not the compiled path's
 own checks), NaN, inf, empty, huge and non-numeric arrays, and rows given to an OCP
 without any. Each must raise a package error or return a result whose usable U is

@@ -1,6 +1,6 @@
 """Stored reference runs per controller: any change beyond floating-point noise fails.
 
-Regenerate with ``python -m tests.golden --write`` when a change is meant to move them.
+Regenerate with ``python -m tests.controllers.golden --write`` when a change is meant to move them.
 
 Tolerance. The same code on another CPU rounds differently (FMA, vector widths, the
 libraries' code paths), and a closed loop carries those differences along: between two
@@ -15,7 +15,7 @@ import math
 
 import pytest
 
-from tests.golden import CONTROLLERS, golden_rows, stored_rows
+from tests.controllers.golden import CONTROLLERS, golden_rows, stored_rows
 
 #: Relative tolerance with a floor of one unit, far above cross-CPU rounding (about 2e-8).
 RTOL = 1e-6
@@ -55,8 +55,8 @@ def test_a_golden_run_is_reproduced_to_rounding_across_machines(controller):
     fresh, stored = golden_rows(controller), stored_rows(controller)
     assert len(fresh) == len(stored) and fresh[0].keys() == stored[0].keys()
     diff = _differences(fresh, stored)
-    assert not diff, "golden run moved (python -m tests.golden --write if meant):\n" + "\n".join(
-        diff)
+    rerun = "python -m tests.controllers.golden --write"
+    assert not diff, f"golden run moved ({rerun} if meant):\n" + "\n".join(diff)
 
 
 def test_the_golden_comparison_tells_rounding_from_a_change():

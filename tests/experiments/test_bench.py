@@ -1,7 +1,7 @@
-"""The quick benchmark runs every item and reports what the issues ask (issues 6, 29, 31, 32).
+"""The quick benchmark runs every item and reports what the issues ask.
 
 Times are reported by the benchmark, never asserted; these tests check its contract.
-tests/test_bench_report.py checks each table's columns on recorded rows.
+tests/experiments/test_bench_report.py checks each table's columns on recorded rows.
 """
 
 import json

@@ -1,6 +1,6 @@
 """Small solves on every compiled entry, run in a child process by test_compiled.py.
 
-``python -m tests.cache_worker`` solves one small OCP on each driver and formulation
+``python -m tests.engine.cache_worker`` solves one small OCP on each driver and formulation
 (the compiled one, the plain one, the plain one with a Python model), with a full SQP
 solve and an RTI preparation and feedback each, and prints their outcomes as JSON. Run
 after the parent has solved the same problems, the child loads every kernel from numba's
@@ -18,8 +18,7 @@ from models.falcon import FALCON, FalconReference, FalconVehicle
 from models.trajectories import trajectory_by_name
 from sqpmpc import OCP, SQPSettings, SQPSolver
 from sqpmpc.controllers import centralized_ocp
-
-from .problems import LinearDynamics
+from tests.problems import LinearDynamics
 
 SETTINGS = SQPSettings(max_iter=6, warn=False)
 

@@ -1,4 +1,4 @@
-"""`sqpmpc paper --quick`: every claim is reported, each verdict from the runs (issues 5, 28)."""
+"""`sqpmpc paper --quick`: every claim is reported, each verdict from the runs."""
 
 import csv
 import json

@@ -1,12 +1,12 @@
 """An independent statement of the distributed NMPC subproblems, solved with scipy.
 
-This module restates, from the paper (Shen & Shi, Automatica 2020) and /work/shared/SPEC.md
-alone, the subproblems that DMPC (Algorithm 1, eqs. 13-15) and mDMPC (Algorithm 2,
+This module restates, from the paper (Shen & Shi, Automatica 2020) and docs/model.md's
+parameters alone, the subproblems that DMPC (Algorithm 1, eqs. 13-15) and mDMPC (Algorithm 2,
 eqs. 18-20) solve at one sampling instant, and solves them with scipy: a projected
 Gauss-Newton start (``scipy.optimize.lsq_linear`` steps) finished by SLSQP with the exact
 gradient (:func:`solve`). It shares no code with the library: the only imports from the
 project are the BlueROV2's numeric constants (its parameters, its thruster matrix B and
-its thrust limit), which are data; the Falcon's numbers are SPEC.md's, typed in here.
+its thrust limit), which are data; the Falcon's numbers are docs/model.md's, typed in here.
 
 Units: positions m, heading rad, velocities m/s and rad/s, forces N and N m, time s.
 
@@ -38,17 +38,17 @@ import numpy as np
 import scipy
 from scipy.optimize import lsq_linear, minimize
 
-#: Sampling period delta (s), SPEC "Weights and settings".
+#: Sampling period delta (s), docs/model.md "Settings of Section 5".
 DELTA = 0.1
-#: Diagonal of the stage weight Q (six entries; the paper prints five), SPEC.
+#: Diagonal of the stage weight Q (six entries; the paper prints five), docs/model.md.
 Q_DIAG = np.array([1e5, 1e5, 1e3, 1e2, 1e2, 1e2])
-#: Diagonal of the terminal weight P, SPEC.
+#: Diagonal of the terminal weight P, docs/model.md.
 P_DIAG = np.array([1e3, 1e3, 1e2, 10.0, 10.0, 10.0])
-#: Input weight r on F (DMPC) or F - F_d (mDMPC), SPEC.
+#: Input weight r on F (DMPC) or F - F_d (mDMPC), docs/model.md.
 R_WEIGHT = 1e-4
 #: Subsystems in Algorithm 2's order.
 NAMES = ("surge", "sway", "yaw")
-#: Each subsystem's own states, indices into x = [x, y, psi, u, v, r] (SPEC, (13)-(15)).
+#: Each subsystem's own states, indices into x = [x, y, psi, u, v, r] (docs/model.md, (13)-(15)).
 OWN_STATES = ((0, 1, 2, 3), (0, 1, 2, 4), (0, 1, 2, 5))
 
 
@@ -81,7 +81,7 @@ class Craft:
 
 
 def falcon() -> Craft:
-    """The Falcon AUV with the numbers of SPEC.md (table of eqs. 1-5), tau_max = 318 N."""
+    """The Falcon AUV with the numbers of docs/model.md (table of eqs. 1-5), tau_max = 318 N."""
     m, i_z = 116.0, 13.1
     return Craft("falcon", (m + 167.6, m + 477.2, i_z + 15.9), (26.9, 35.8, 3.5),
                  (241.3, 503.8, 76.9), 318.0)
@@ -170,7 +170,7 @@ def jac_x(c: Craft, x: np.ndarray) -> np.ndarray:
 
 
 def euler_step(c: Craft, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """One explicit Euler step x + delta f(x, tau) (SPEC "Discretization")."""
+    """One explicit Euler step x + delta f(x, tau) (docs/model.md "State, input, dynamics")."""
     return np.asarray(x, dtype=float) + DELTA * f(c, x, tau)
 
 
@@ -221,7 +221,7 @@ def _sine(amplitude: float, w: float) -> Callable[[np.ndarray], np.ndarray]:
     return d
 
 
-#: Case I: x_d = 0.5 t, y_d = sin(0.5 t) (Section 5, SPEC "Reference").
+#: Case I: x_d = 0.5 t, y_d = sin(0.5 t) (Section 5, docs/model.md "References (6) and (17)").
 CASE_I = Path("sine", _line(0.5), _sine(1.0, 0.5))
 #: Case II: x_d = sin(-0.5 t) = -sin(0.5 t), y_d = sin(0.25 t).
 CASE_II = Path("eight", _sine(-1.0, 0.5), _sine(1.0, 0.25))
@@ -234,7 +234,7 @@ class RefPoint:
     """The reference at one instant, as the backstepping law (23) reads it.
 
     eta_d = [x_d, y_d, psi_d], eta_d_dot = [xdot_d, ydot_d, r_d] and
-    eta_d_ddot = [xddot_d, yddot_d, rdot_d] (SPEC "Backstepping law").
+    eta_d_ddot = [xddot_d, yddot_d, rdot_d] (docs/model.md "Backstepping law (23)").
     """
 
     eta_d: np.ndarray
@@ -308,7 +308,7 @@ def reference(c: Craft, path: Path, times: np.ndarray, psi_measured: float) -> R
 
 # ---------------------------------------------------- backstepping law and Lyapunov function
 
-#: dR/dt = r R S (SPEC).
+#: dR/dt = r R S (docs/model.md).
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
 
 
@@ -331,7 +331,7 @@ def damping(c: Craft, nu: np.ndarray) -> np.ndarray:
 
 
 def _backstepping_terms(x: np.ndarray, ref: RefPoint) -> tuple:
-    """eta~, R, s, v_r, v_r_dot of (23) with Lambda = I (SPEC)."""
+    """eta~, R, s, v_r, v_r_dot of (23) with Lambda = I (docs/model.md)."""
     x = np.asarray(x, dtype=float)
     eta, nu = x[:3], x[3:]
     R = rotation(eta[2])
@@ -362,7 +362,7 @@ def lyapunov(c: Craft, x: np.ndarray, ref: RefPoint) -> float:
 
 
 def lyapunov_rate(c: Craft, x: np.ndarray, tau: np.ndarray, ref: RefPoint) -> float:
-    """Vdot(x, tau) of (25) as SPEC writes it, K_p = K_d = Lambda = I (W).
+    """Vdot(x, tau) of (25) as docs/model.md writes it, K_p = K_d = Lambda = I (W).
 
     Vdot = s^T R (tau - M v_r_dot - C v_r - D v_r + R^T K_p eta~) - s^T R D R^T s
            - eta~^T K_p Lambda eta~.
@@ -383,7 +383,7 @@ def paper_condition(c: Craft, j: int, x: np.ndarray, ref0: RefPoint,
     """(18d)-(20d): phi(F_j(0)) = Vdot(x, tau_cand) - Vdot(x, h(x)) <= 0.
 
     tau_cand holds the earlier subsystems' first inputs ``earlier[:j]`` (F_u*(0), F_v*(0)),
-    the subsystem's own F_j(0), and h for the later ones (SPEC; surge [F_u(0), h_v, h_r],
+    the subsystem's own F_j(0), and h for the later ones (docs/model.md; surge [F_u(0), h_v, h_r],
     sway [F_u*(0), F_v(0), h_r], yaw [F_u*(0), F_v*(0), F_r(0)]).
     """
     h = law(c, x, ref0)
@@ -420,7 +420,7 @@ class FirstInputSet:
     """Where the contraction lets F_j(0) lie inside the box, and the fitted condition.
 
     The condition phi(F) is exactly a quadratic in d = F - h_j (affine for the paper's
-    form, SPEC; quadratic for the sampled form, docs/distributed.md): phi = a + b d +
+    form, docs/model.md; quadratic for the sampled form, docs/distributed.md): phi = a + b d +
     q/2 d^2. ``lo``, ``hi`` are the feasible interval of F_j(0) within |F| <= tau_max,
     or both the least violating bound when the interval misses the box (``relaxed``).
     """
@@ -480,7 +480,7 @@ class Subproblem:
 
     Subsystem j's own states xi = x[OWN_STATES[j]] evolve by the full model (13b)-(15b):
     at stage k the other two velocities are X_hat[k]'s, the other two forces tau_hat[k]'s,
-    and its own force is the decision F_k; tau_hat[:, j] is ignored (SPEC).
+    and its own force is the decision F_k; tau_hat[:, j] is ignored (docs/model.md).
 
     Attributes
     ----------
