@@ -27,6 +27,7 @@ from .measures import convergence, early_error, early_thrust, rmse, settling_tim
 from .study import (
     ATTRACTION,
     BINDING_ADAPTED,
+    BINDING_LONG,
     BUDGET,
     LOST,
     MISMATCH,
@@ -75,6 +76,10 @@ def budget_runs(study: Study) -> dict[str, BudgetRun]:
             name = f"{CASES[case]} {settings} settings, t_max = mDMPC's median"
             rows[name] = budget_run(study.runs[(BUDGET, case, label)], study.budgets[case],
                                     settings)
+        long = study.runs[(BUDGET, case, BINDING_LONG)]
+        name = (f"{CASES[case]} binding settings at N = {long.meta['horizon']}, t_max = "
+                f"mDMPC's median at N = {study.base.horizon}")
+        rows[name] = budget_run(long, study.budgets[case], "binding, N adapts")
     return rows
 
 

@@ -13,7 +13,15 @@ from ..plotting import COLOURS, save_figure
 from .config import CASES, CONCURRENT, PAPER_BUDGET
 from .fig5 import Fig5Table
 from .figures import FIGURE_FORMATS
-from .study import BINDING_ADAPTED, BINDING_PAPER, BUDGET, TRACKING, Study
+from .study import (
+    BINDING_ADAPTED,
+    BINDING_LONG,
+    BINDING_PAPER,
+    BUDGET,
+    LONG_HORIZON_FACTOR,
+    TRACKING,
+    Study,
+)
 
 #: Fig. 5's panels: (title, y label, log axis, series (controller, UpdateWork field, label,
 #: hatch)). Each panel compares one scope on every side. The wall-clock panels are on log
@@ -137,6 +145,7 @@ def time_figures(study: Study, table: Fig5Table,
     """Figs 5 and 6, and Algorithm 3 binding, to draw one by one."""
     s = study.config
     paper, binding = s.paper_algorithm3, s.binding_algorithm3
+    long_horizon = LONG_HORIZON_FACTOR * study.base.horizon
     return [
         ("fig05", lambda: fig5_figure(table, folder / "fig05_computation")),
         ("fig06", lambda: budget_figure(
@@ -147,7 +156,8 @@ def time_figures(study: Study, table: Fig5Table,
             folder / "fig06_rdmpc_time")),
         ("fig06b", lambda: budget_figure(
             study, {BINDING_ADAPTED: f"t_max binds, i_SQP,max from {binding.i_sqp_max} by "
-                                     f"{binding.delta_i1}, N adapted"},
+                                     f"{binding.delta_i1}, N adapted",
+                    BINDING_LONG: f"the same at N = {long_horizon}: N falls"},
             "Algorithm 3 at a budget that binds: t_proc against t_max, i_SQP,max and N",
             folder / "fig06b_algorithm3_binding")),
     ]

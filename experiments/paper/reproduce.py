@@ -44,8 +44,7 @@ def _run_all(study: Study, phases: Phases) -> None:
     plan, base = study.config.plan, study.base
     independent = planned_runs(plan, base)
     placeholder = budget_runs(base, dict.fromkeys(("sine", "eight"), 1.0),
-                              {"a": study.config.paper_algorithm3,
-                               "b": study.config.binding_algorithm3})
+                              study.budget_settings())
     loops = [p for p in independent if p.folder != PEER]
     with phases.phase("closed-loop runs",
                       sum(p.estimate_s for p in loops + placeholder)) as bar:

@@ -28,10 +28,14 @@ MISMATCH = "fig11-12_mismatched"
 WEIGHTS = "bad_weights"
 ATTRACTION = "theorem3_attraction"
 PEER = "fmincon_like"
-#: Labels of the two binding-budget runs of Fig. 6: the paper's Algorithm 3 settings and
-#: settings under which the cap binds.
+#: Labels of the binding-budget runs of Fig. 6: the paper's Algorithm 3 settings, settings
+#: under which the cap binds, and those settings at twice the paper's N, where even one SQP
+#: iteration a subproblem overruns the budget, so that N itself must fall.
 BINDING_PAPER = "rdmpc_binding"
 BINDING_ADAPTED = "rdmpc_binding_adapted"
+BINDING_LONG = "rdmpc_binding_long_horizon"
+#: The horizon of the ``BINDING_LONG`` run, as a multiple of the study's N.
+LONG_HORIZON_FACTOR = 2
 
 #: Seconds per closed-loop step by controller, for the progress bar's estimate only.
 _STEP_S = {"bsc": 1e-3, "nmpc": 2.5e-3, "dmpc": 3e-3, "mdmpc": 3.5e-3, "rdmpc": 3.5e-3}
@@ -129,13 +133,13 @@ def planned_runs(plan: Plan, base: RunConfig) -> list[PlannedRun]:
 
 
 def budget_runs(base: RunConfig, budgets: dict[str, float],
-                settings: dict[str, Algorithm3]) -> list[PlannedRun]:
-    """Fig. 6's rDMPC at each case's binding budget, under each named Algorithm 3 setting."""
+                settings: dict[str, tuple[Algorithm3, int]]) -> list[PlannedRun]:
+    """Fig. 6's rDMPC at each case's binding budget, under each named (Algorithm 3, N)."""
     return [PlannedRun(BUDGET, case, label,
                        replace(base, controller="rdmpc", trajectory=case, time_budget=budget,
-                               i_sqp_max=s.i_sqp_max, delta_i1=s.delta_i1,
+                               horizon=horizon, i_sqp_max=s.i_sqp_max, delta_i1=s.delta_i1,
                                delta_i2=s.delta_i2, adapt_horizon=s.adapt_horizon))
-            for case, budget in budgets.items() for label, s in settings.items()]
+            for case, budget in budgets.items() for label, (s, horizon) in settings.items()]
 
 
 @dataclass
@@ -180,12 +184,17 @@ class Study:
                                                  self.config.clock, self.base.horizon)))
                 for case in CASES}
 
+    def budget_settings(self) -> dict[str, tuple[Algorithm3, int]]:
+        """Fig. 6's binding runs by label: their Algorithm 3 settings and N."""
+        N = self.base.horizon
+        return {BINDING_PAPER: (self.config.paper_algorithm3, N),
+                BINDING_ADAPTED: (self.config.binding_algorithm3, N),
+                BINDING_LONG: (self.config.binding_algorithm3, LONG_HORIZON_FACTOR * N)}
+
     def budget_plan(self) -> list[PlannedRun]:
         """Fig. 6's runs, once the budgets are known."""
         self.budgets = self.binding_budgets()
-        return budget_runs(self.base, self.budgets,
-                           {BINDING_PAPER: self.config.paper_algorithm3,
-                            BINDING_ADAPTED: self.config.binding_algorithm3})
+        return budget_runs(self.base, self.budgets, self.budget_settings())
 
     def result(self, folder: str, case: str, label: str) -> SimulationResult:
         """A run by key; Fig. 5's N = 5 is the Figs 1-2 run."""

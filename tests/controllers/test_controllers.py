@@ -219,6 +219,29 @@ def test_rdmpc_with_a_binding_budget_adapts_and_converges():
     assert summarize(result)["mean_position_error_last_10s"] < CONVERGED_TOL
 
 
+def test_rdmpc_shortens_n_only_after_an_overrun_at_one_iteration_and_then_keeps_its_budget():
+    """Algorithm 3 with N adapted, at N = 10 on the budget of mDMPC's median step at N = 5.
+
+    There one SQP iteration a subproblem overruns t_max at N = 10, so the cap falls to 1
+    and N must fall too; each fall follows a late step (step 8), and once N fits, no step
+    is late.
+    """
+    from experiments.paper.measures import step_times
+
+    mdmpc = run(RunConfig(controller="mdmpc", trajectory="sine", horizon=5, steps=60))
+    budget = float(np.median(step_times(mdmpc, "cost", 5)))
+    result = run(RunConfig(controller="rdmpc", trajectory="sine", horizon=10, steps=80,
+                           time_budget=budget, i_sqp_max=10, delta_i1=1, delta_i2=1,
+                           adapt_horizon=True))
+    horizon, cap, t_proc = (np.array([s.extra[k] for s in result.stats])
+                            for k in ("horizon", "i_sqp_max", "t_proc_ms"))
+    late = t_proc > budget * 1e3
+    assert horizon.max() == 10 and horizon.min() < 10 and cap.min() < 10
+    fell = np.nonzero(np.diff(horizon) < 0)[0]
+    assert fell.size and np.all(late[fell]) and np.all(cap[fell] == 1)
+    assert not late[50:].any()
+
+
 def test_concurrent_subproblems_refuse_a_shared_backend_instance():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)

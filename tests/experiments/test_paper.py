@@ -116,6 +116,17 @@ def test_the_binding_budget_and_the_peer_are_judged_where_they_bind(claims):
     assert peer["subject"] == "fmincon-like peer N=5"
 
 
+def test_at_twice_the_horizon_the_binding_budget_moves_both_the_cap_and_n(claims):
+    """Algorithm 3 with N adapted: at N = 10 and mDMPC's N = 5 budget, one iteration overruns."""
+    rows = [r for r in claims["rdmpc_budget"]["numbers"].values()
+            if r["settings"] == "binding, N adapts"]
+    assert len(rows) == 2  # both cases
+    for row in rows:
+        low, high = row["N range"]
+        assert low < high == 10  # N fell from its nominal 10, and never rose past it
+        assert row["i_SQP,max range"][0] < row["i_SQP,max range"][1] == 10
+
+
 def test_figures_are_written_in_both_formats_and_every_run_has_its_files(quick):
     names = {p.stem for p in (quick / "figures").glob("*.png")}
     assert names == FIGURES == {p.stem for p in (quick / "figures").glob("*.pdf")}
