@@ -41,30 +41,35 @@ def _solves(controller: str, horizon: int, steps: int):
 
 
 def calibrate(loops=LOOPS, steps: int = STEPS) -> tuple[CostModel, dict]:
-    """The fitted model and, per loop, the measured and the modelled median step (ms)."""
-    solves: list[tuple[int, int, int, float]] = []
-    overhead: list[float] = []
-    per_loop: dict[tuple[str, int], list] = {}
+    """The fitted model and, per loop, the measured and the modelled median step (ms).
+
+    Each loop gives one equation: its median of a step's summed solve times against
+    k solve_s + sqp_iteration_s (n i_sqp) + qp_iteration_s (n i_qp), with the work terms
+    at their medians over the loop's steps and k the solves a step. The equations are
+    weighted by 1 / the measured median, so that the fit is in relative error and the
+    slow long-horizon loops do not outweigh the short ones.
+    """
+    rows, targets, overhead = [], [], []
+    per_loop: dict[str, list] = {}
     for controller, horizons in loops:
+        k = 1 if controller == "nmpc" else 3
         for N in horizons:
             s, o = _solves(controller, N, steps)
-            solves += s
             overhead += o if controller != "nmpc" else []
-            per_loop[(controller, N)] = s
-    data = np.array(solves, dtype=np.float64)
-    n, sqp, qp, seconds = data.T
-    design = np.column_stack([np.ones_like(n), n * sqp, n * qp])
-    (solve_s, sqp_s, qp_s), _ = nnls(design, seconds)
+            d = np.array(s, dtype=np.float64).reshape(-1, k, 4)  # steps x solves x (n, i, q, s)
+            n, sqp, qp, seconds = (d[..., c] for c in range(4))
+            rows.append([k, float(np.median((n * sqp).sum(1))), float(np.median((n * qp).sum(1)))])
+            targets.append(float(np.median(seconds.sum(1))))
+            per_loop[f"{controller} N={N}"] = d
+    design, target = np.array(rows), np.array(targets)
+    (solve_s, sqp_s, qp_s), _ = nnls(design / target[:, None], np.ones_like(target))
     model = CostModel(step_s=float(np.median(overhead)), solve_s=float(solve_s),
                       sqp_iteration_s=float(sqp_s), qp_iteration_s=float(qp_s))
     check = {}
-    for (controller, N), rows in per_loop.items():
-        d = np.array(rows)
-        k = 1 if controller == "nmpc" else 3
-        measured = d[:, 3].reshape(-1, k).sum(axis=1)
-        modelled = np.array([model.solve_cost(int(a), int(b), int(c)) for a, b, c, _ in rows])
-        check[f"{controller} N={N}"] = (1e3 * float(np.median(measured)),
-                                        1e3 * float(np.median(modelled.reshape(-1, k).sum(1))))
+    for (name, d), measured in zip(per_loop.items(), target, strict=True):
+        modelled = [sum(model.solve_cost(int(a), int(b), int(c)) for a, b, c, _ in step)
+                    for step in d]
+        check[name] = (1e3 * measured, 1e3 * float(np.median(modelled)))
     return model, check
 
 
@@ -74,7 +79,7 @@ def main() -> None:
     print(json.dumps(asdict(model), indent=2))
     print("median solves per step (ms), measured against modelled:")
     for name, (measured, modelled) in check.items():
-        print(f"  {name}: {measured:.4f} / {modelled:.4f}")
+        print(f"  {name}: {measured:.4f} / {modelled:.4f} ({modelled / measured - 1:+.0%})")
 
 
 if __name__ == "__main__":

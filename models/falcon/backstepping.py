@@ -27,12 +27,8 @@ def wrap_angle(a):
 
 
 @njit(cache=True, nogil=True)
-def _contraction_kernel(x, x_d, eta_d_dot, eta_d_ddot, theta, K_p, K_d, Lambda):
-    """``(h, c, d)`` of (23) and (25) in one compiled pass.
-
-    :meth:`Backstepping.terms` is the plain path; a test holds the two to rounding.
-    """
-    Mu, Mv, Mr, Xu, Yv, Nr, Du, Dv, Dr = theta
+def _terms_kernel(x, x_d, eta_d_dot, eta_d_ddot, Lambda):
+    """``(R, eta~, s, v_r, v_r_dot)`` of (23)-(24), as :meth:`Backstepping.terms` computes them."""
     u, v, r = x[3], x[4], x[5]
     c_, s_ = np.cos(x[2]), np.sin(x[2])
     R = np.array([[c_, -s_, 0.0], [s_, c_, 0.0], [0.0, 0.0, 1.0]])
@@ -45,6 +41,18 @@ def _contraction_kernel(x, x_d, eta_d_dot, eta_d_ddot, theta, K_p, K_d, Lambda):
     s = eta_dot - eta_r_dot
     S_eta = np.array([-eta_r_dot[1], eta_r_dot[0], 0.0])  # S_SKEW @ eta_r_dot
     nu_r_dot = -r * (R.T @ S_eta) + R.T @ (eta_d_ddot - Lambda @ (eta_dot - eta_d_dot))
+    return R, eta_err, s, nu_r, nu_r_dot
+
+
+@njit(cache=True, nogil=True)
+def _contraction_kernel(x, x_d, eta_d_dot, eta_d_ddot, theta, K_p, K_d, Lambda):
+    """``(h, c, d)`` of (23) and (25) in one compiled pass.
+
+    :meth:`Backstepping.terms` is the plain path; a test holds the two to rounding.
+    """
+    Mu, Mv, Mr, Xu, Yv, Nr, Du, Dv, Dr = theta
+    u, v, r = x[3], x[4], x[5]
+    R, eta_err, s, nu_r, nu_r_dot = _terms_kernel(x, x_d, eta_d_dot, eta_d_ddot, Lambda)
     M = np.array([Mu, Mv, Mr])
     C = np.array([[0.0, 0.0, -Mv * v], [0.0, 0.0, Mu * u], [Mv * v, -Mu * u, 0.0]])
     D = np.array([Xu + Du * abs(u), Yv + Dv * abs(v), Nr + Dr * abs(r)])
@@ -54,6 +62,31 @@ def _contraction_kernel(x, x_d, eta_d_dot, eta_d_ddot, theta, K_p, K_d, Lambda):
     Rs = R.T @ s  # s^T R D R^T s = (R^T s)^T D (R^T s), D diagonal
     d = -(c @ feedforward) - (Rs * D) @ Rs - eta_err @ (K_p @ (Lambda @ eta_err))
     return h, c, d
+
+
+@njit(cache=True, nogil=True)
+def _lyapunov_kernel(R, eta_err, s, M, K_p):
+    """V = 1/2 s^T R M R^T s + 1/2 eta~^T K_p eta~ of (24), M diagonal."""
+    Rs = R.T @ s
+    return 0.5 * ((Rs * M) @ Rs) + 0.5 * (eta_err @ (K_p @ eta_err))
+
+
+@njit(cache=True, nogil=True)
+def _sampled_kernel(x, ref_now, ref_next, theta, K_p, K_d, Lambda, dt):
+    """``(h, g, q, decrease)`` of the sampled-data condition in one compiled pass.
+
+    ``ref_now`` and ``ref_next`` hold [x_d, eta_d_dot, eta_d_ddot] (12 values) at t and
+    t + dt. The plain path is :meth:`Backstepping.law`, the Euler step and
+    :meth:`Backstepping.value`; a test holds the two to rounding.
+    """
+    M = theta[0:3].copy()
+    h, _, _ = _contraction_kernel(x, ref_now[0:6], ref_now[6:9], ref_now[9:12], theta,
+                                  K_p, K_d, Lambda)
+    R0, e0, s0, _, _ = _terms_kernel(x, ref_now[0:6], ref_now[6:9], ref_now[9:12], Lambda)
+    x1 = kernels.step(x, h, theta, dt, kernels.EULER)
+    R1, e1, s1, _, _ = _terms_kernel(x1, ref_next[0:6], ref_next[6:9], ref_next[9:12], Lambda)
+    decrease = _lyapunov_kernel(R0, e0, s0, M, K_p) - _lyapunov_kernel(R1, e1, s1, M, K_p)
+    return h, dt * (R1.T @ s1), dt * dt / M, decrease
 
 
 @dataclass(frozen=True)
@@ -164,15 +197,15 @@ class Backstepping:
         with ``g = dt R(psi_1)^T s_1`` (s_1, psi_1 of (24) at x_1(h)) and
         ``q = dt^2 / diag(M)``; h is the law (23) at (t, x), and ``decrease`` is
         ``V(t, x) - V(t+dt, x_1(h))``, what the held law lowers V by.
+
+        One compiled kernel (:func:`_sampled_kernel`); :meth:`law`, the Euler step and
+        :meth:`value` evaluate the same quantities in numpy.
         """
-        h, _, _ = self.contraction_terms(t, x)
-        x1 = kernels.step(np.asarray(x, dtype=np.float64), h, self._theta, float(dt),
-                          kernels.EULER)
-        b = self.terms(t + dt, x1)
-        P = self.parameters
-        decrease = self.value(t, x) - self._value(b)
-        return (h, dt * (b.R.T @ b.s), dt**2 / np.array([P.M_udot, P.M_vdot, P.M_rdot]),
-                float(decrease))
+        a = self.reference.augment(np.array([t, t + dt]))
+        refs = np.column_stack([a["x_d"], a["eta_d_dot"], a["eta_d_ddot"]])
+        h, g, q, decrease = _sampled_kernel(np.asarray(x, dtype=np.float64), refs[0], refs[1],
+                                            self._theta, *self._gains, float(dt))
+        return h, g, q, float(decrease)
 
     @property
     def _theta(self) -> np.ndarray:
