@@ -142,11 +142,12 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     KeyboardInterrupt, keeping the steps recorded so far. ``channels`` names the
     vehicle's signals (its ``channels`` attribute).
 
-    ``warm_up`` first has the controller compute one command at (0, x0) and then
-    ``reset()`` it: whatever its steps compile or load (kernels, QP workspaces, worker
-    threads) is ready before step 0, so no step's time includes it and a wall-clock
-    controller cannot fall back at its first steps for it. The reset makes the run the
-    one a fresh controller gives.
+    ``warm_up`` first has the controller compute one command at (0, x0), by its
+    ``warm_up(t, x)`` if it has one (a command that takes every path a step can take,
+    such as rDMPC's without its deadlines), and then ``reset()`` it: whatever its steps
+    compile or load (kernels, QP workspaces, worker threads) is ready before step 0, so
+    no step's time includes it and a wall-clock controller cannot fall back at its first
+    steps for it. The reset makes the run the one a fresh controller gives.
     """
     steps = positive_int(steps, "steps")
     dt = positive_float(dt, "dt (s)")
@@ -157,7 +158,7 @@ def simulate(plant_step: Callable[[np.ndarray, np.ndarray], np.ndarray], control
     try:
         if warm_up:
             controller.reset()
-            controller.command(0.0, x0)
+            getattr(controller, "warm_up", controller.command)(0.0, x0)
         controller.reset()
         for k in range(steps):
             t = k * dt

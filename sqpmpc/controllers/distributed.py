@@ -740,6 +740,18 @@ class RDMPC(MDMPC):
         self.current_horizon = self.horizon
         self.timer.reset()
 
+    def warm_up(self, t: float, x: np.ndarray) -> None:
+        """One command with its deadlines off, for a run's warm-up (``simulate``).
+
+        A first command spends its time loading kernels, so a deadline would stop it
+        before its subproblems, which would then load inside the run's first steps.
+        """
+        stop_at_deadline, self.stop_at_deadline = self.stop_at_deadline, False
+        try:
+            self.command(t, x)
+        finally:
+            self.stop_at_deadline = stop_at_deadline
+
     def adapt(self, t_proc: float) -> None:
         """Step 8 of Algorithm 3 for a measured processing time ``t_proc`` (s)."""
         if t_proc > self.t_max:

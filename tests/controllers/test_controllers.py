@@ -242,6 +242,19 @@ def test_rdmpc_shortens_n_only_after_an_overrun_at_one_iteration_and_then_keeps_
     assert not late[50:].any()
 
 
+def test_rdmpcs_warm_up_solves_every_subproblem_past_its_deadline_and_keeps_its_settings():
+    """The warm-up's command ignores the deadline (no subproblem skipped), then restores it."""
+    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    ctrl = RDMPC(FalconVehicle(), reference, law=Backstepping(reference), horizon=5,
+                 t_max=1e-9)  # every deadline has passed before the first subproblem
+    x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ctrl.warm_up(0.0, x)
+    assert ctrl.stop_at_deadline and len(ctrl.last_step.assumed_states) == 3  # all solved
+    ctrl.reset()
+    cmd = ctrl.command(0.0, x)
+    assert cmd.stats.extra["deadline_stops"] > 0 and len(ctrl.last_step.assumed_states) < 3
+
+
 def test_concurrent_subproblems_refuse_a_shared_backend_instance():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)

@@ -131,19 +131,23 @@ def test_a_run_warms_its_controller_up_and_resets_it_before_step_0():
     assert calls == ["reset", ("command", 0.0)]
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(1800)
-def test_a_wall_clock_rdmpc_in_a_fresh_cache_does_not_fall_back_at_its_first_steps(tmp_path):
-    """Every kernel compiles in the warm-up, none in step 0 or 1 (NUMBA_CACHE_DIR empty)."""
-    import os
+def test_no_step_of_a_wall_clock_rdmpc_compiles_or_loads_a_kernel():
+    """simulate()'s warm-up takes every path of a step, deadlines off, in a fresh process.
+
+    A kernel first needed inside a step would compile there (an empty cache) or load from
+    numba's cache, and a wall-clock rDMPC could fall back for it. The child process
+    (tests/controllers/first_steps_worker.py) lists the kernels each step's command
+    loaded: none after the warm-up, which loads them all.
+    """
+    import json
     import subprocess
     import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-    command = [sys.executable, "-m", "experiments.cli", "simulate", "--controller", "rdmpc",
-               "--clock", "wall", "--steps", "5", "--quiet", "--out", str(tmp_path / "run")]
-    assert subprocess.run(command, cwd=root, env=env).returncode == 0
-    rows = list(csv.DictReader((tmp_path / "run" / "trajectory.csv").open()))
-    assert [r["status"] for r in rows[:2]] == ["ok", "ok"]
+    child = subprocess.run([sys.executable, "-m", "tests.controllers.first_steps_worker",
+                            "rdmpc", "wall"], cwd=root, capture_output=True, text=True,
+                           check=True)
+    loaded = json.loads(child.stdout)
+    assert "models.falcon.kernels.rollout" in loaded["warm_up"]  # the subproblems ran
+    assert loaded["steps"] == [[]] * 5
