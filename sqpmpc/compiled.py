@@ -27,6 +27,7 @@ from .kernel import (
     UNSOLVED,
     after_qp,
     begin,
+    copy_into,
     monotonic,
     rti_prepare,
     rti_shift,
@@ -149,7 +150,13 @@ def _clamp(out, values):
 @njit(cache=True, nogil=True)
 def _matrices(ws):
     """P and A for OSQP: the condensed ones from H and G S; sparse, A alone (P is fixed)."""
-    if ws.settings[0].sparse:
+    return _formulation_matrices(ws, ws.sparse)
+
+
+@njit(cache=True, nogil=True)
+def _formulation_matrices(ws, sparse):
+    """:func:`_matrices` of the formulation; ``sparse`` None (condensed) prunes the other."""
+    if sparse is not None:
         return ws.Px[:0], ws.A_values
     for k in range(ws.triu_rows.size):
         ws.Px[k] = ws.H[ws.triu_rows[k], ws.triu_cols[k]]
@@ -175,22 +182,24 @@ def _solve(ws, with_matrices):
     if with_matrices:
         Px, Ax = _matrices(ws)
         code, iterations = solve_qp(ws.handle, info, ws.q, ws.osqp_lower, ws.osqp_upper, Px,
-                                    Ax, ws.y_warm, ws.x_warm, ws.osqp_times)
+                                    Ax, ws.y_warm, ws.x_warm, ws.qp_times)
     elif update_vectors(ws.handle, ws.q, ws.osqp_lower, ws.osqp_upper) == 0:
-        code, iterations = warm_solve(ws.handle, info, ws.y_warm, ws.x_warm, ws.osqp_times)
+        code, iterations = warm_solve(ws.handle, info, ws.y_warm, ws.x_warm, ws.qp_times)
     else:
         code, iterations = -1, 0
     for i in range(ws.dz.size):
         ws.dz[i] = ws.osqp_x[ws.input_columns[i]]
-    ws.y[:] = ws.osqp_y[ws.settings[0].n_dyn:]
-    ws.osqp_code[0] = code
+    n_dyn = ws.settings[0].n_dyn
+    for i in range(ws.y.size):
+        ws.y[i] = ws.osqp_y[n_dyn + i]
+    ws.qp_code[0] = code
     return code, iterations
 
 
 @njit(cache=True, nogil=True)
 def sqp_loop(ws):
     """One SQP solve from the workspace's inputs; the outcome in its ``state``."""
-    ws.osqp_times[:] = 0.0
+    ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     begin(ws)
     while ws.state[0].status == RUNNING:
@@ -198,7 +207,7 @@ def sqp_loop(ws):
         code, iterations = _solve(ws, True)
         ws.state[0].qp_seconds += monotonic(clock) - start
         if after_qp(ws, usable_status(code), iterations, True):
-            ws.y_warm[:] = ws.osqp_y
+            copy_into(ws.y_warm, ws.osqp_y)
 
 
 @njit(cache=True, nogil=True)
@@ -213,20 +222,71 @@ def rti_prepare_osqp(ws):
 @njit(cache=True, nogil=True)
 def rti_feedback_osqp(ws):
     """RTI feedback: the prepared QP at the measured state, one full step."""
-    ws.osqp_times[:] = 0.0
+    ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     start = monotonic(clock)
     code, iterations = NO_QP, 0
-    ws.osqp_code[0] = NO_QP
+    ws.qp_code[0] = NO_QP
     if rti_shift(ws):
         code, iterations = _solve(ws, False)
     ws.state[0].qp_seconds = monotonic(clock) - start
     if rti_step(ws, usable_status(code), iterations, True):
-        ws.y_warm[:] = ws.osqp_y
+        copy_into(ws.y_warm, ws.osqp_y)
 
 
-class CompiledSQP:
-    """The compiled driver of one solver: its OSQP C workspace and the compiled calls.
+class _CompiledDriver:
+    """What both compiled drivers share: the packed workspace and the entries of its calls.
+
+    A subclass names its compiled calls (:attr:`LOOP`, :attr:`RTI`) and fills its QP
+    solver's fields of the workspace before :meth:`_load`.
+    """
+
+    LOOP: object  #: the compiled SQP solve
+    RTI: tuple  #: the compiled RTI preparation and feedback
+
+    def _load(self, arrays: WorkspaceArrays, rti: bool) -> None:
+        self.arrays = arrays
+        self.ws = arrays.pack()  #: the packed workspace the compiled calls take
+        self._loop = entry_point(self.LOOP, self.ws)
+        self._rti: tuple | None = None  #: the RTI calls' entries, once loaded
+        if rti:
+            self.rti_entries()
+
+    def rti_entries(self) -> tuple:
+        """The RTI calls compiled for the workspace's type, or loaded from the cache.
+
+        The SQP loop's entry is loaded at construction; these only by a solver built for
+        RTI, or at its first :meth:`prepare`. Nothing runs. :class:`CompileNotice`
+        announces a compilation as it starts.
+        """
+        if self._rti is None:
+            self._rti = tuple(entry_point(f, self.ws) for f in self.RTI)
+        return self._rti
+
+    def repack(self) -> None:
+        """Pack the workspace again, after one of its arrays was replaced."""
+        self.ws = self.arrays.pack()
+
+    def solve(self) -> None:
+        """One SQP solve."""
+        self._loop(self.ws)
+
+    def prepare(self) -> None:
+        """RTI preparation."""
+        self.rti_entries()[0](self.ws)
+
+    def feedback(self) -> None:
+        """RTI feedback."""
+        self.rti_entries()[1](self.ws)
+
+    def backend_seconds(self) -> tuple[float, float]:
+        """The QP solver's own set-up/update and solve seconds in the last solve."""
+        times = self.arrays.qp_times
+        return float(times[0]), float(times[1])
+
+
+class CompiledSQP(_CompiledDriver):
+    """The compiled driver of one solver on OSQP: its C workspace and the compiled calls.
 
     Parameters
     ----------
@@ -236,10 +296,16 @@ class CompiledSQP:
         OSQP's settings.
     structure : SparseStructure, optional
         The sparse formulation's structure; None for the condensed one.
+    rti : bool
+        Whether the RTI calls are compiled (or loaded) here too; else on the first
+        :meth:`prepare`.
     """
 
+    LOOP = sqp_loop
+    RTI = (rti_prepare_osqp, rti_feedback_osqp)
+
     def __init__(self, arrays: WorkspaceArrays, settings: OSQPSettings,
-                 structure: SparseStructure | None) -> None:
+                 structure: SparseStructure | None, rti: bool = False) -> None:
         n, m = arrays.scale.size, arrays.G.shape[0]
         if structure is None:
             P, A, arrays.triu_rows, arrays.triu_cols = neutral_condensed(n, m)
@@ -249,10 +315,8 @@ class CompiledSQP:
             P, A, lower, upper = structure.neutral()
             arrays.input_columns = structure.input_columns
         self.workspace = CWorkspace(P, np.zeros(P.shape[0]), A, lower, upper, settings)
-        self.arrays = arrays
         self.link(arrays, P.nnz, A.nnz)
-        self.ws = arrays.pack()  #: the packed workspace the compiled calls take
-        self._loop, self._prepare, self._feedback = self.warm_up()
+        self._load(arrays, rti)
 
     def link(self, arrays: WorkspaceArrays, nnz_P: int, nnz_A: int) -> None:
         """Point the workspace's OSQP fields at this C solver; its buffers at set-up values."""
@@ -265,39 +329,9 @@ class CompiledSQP:
         arrays.Px, arrays.Ax = np.zeros(nnz_P), np.zeros(nnz_A)
         arrays.y_warm, arrays.x_warm = np.zeros(c.m), np.zeros(c.n)
 
-    def warm_up(self) -> tuple:
-        """The driver's calls compiled for the workspace's type, or loaded from the cache.
-
-        So that no timed step pays for it; nothing runs. :class:`CompileNotice` announces
-        a compilation as it starts.
-        """
-        return tuple(entry_point(f, self.ws) for f in (sqp_loop, rti_prepare_osqp,
-                                                        rti_feedback_osqp))
-
-    def repack(self) -> None:
-        """Pack the workspace again, after one of its arrays was replaced."""
-        self.ws = self.arrays.pack()
-
-    def solve(self) -> None:
-        """One SQP solve (:func:`sqp_loop`)."""
-        self._loop(self.ws)
-
-    def prepare(self) -> None:
-        """RTI preparation (:func:`rti_prepare_osqp`)."""
-        self._prepare(self.ws)
-
-    def feedback(self) -> None:
-        """RTI feedback (:func:`rti_feedback_osqp`)."""
-        self._feedback(self.ws)
-
     def qp_failure(self) -> str:
         """Why the last QP gave no step, in OSQP's words."""
-        code = int(self.arrays.osqp_code[0])
+        code = int(self.arrays.qp_code[0])
         if code == NO_QP:
             return UNSOLVED
         return REFUSED if code == -1 else self.workspace.status_text()
-
-    def backend_seconds(self) -> tuple[float, float]:
-        """OSQP's own update and solve seconds in the last solve."""
-        times = self.arrays.osqp_times
-        return float(times[0]), float(times[1])

@@ -63,6 +63,6 @@ class CompiledKernels:
 class CompiledDynamics(DiscreteDynamics, Protocol):
     """Dynamics that also offer C kernels, for the compiled SQP path and the exact Hessian."""
 
-    def kernels(self) -> CompiledKernels:
-        """The model's C kernels."""
+    def kernels(self, second_order: bool = False) -> CompiledKernels:
+        """The model's C kernels; the stage Hessian's only if ``second_order`` (else 0 may do)."""
         ...

@@ -77,8 +77,8 @@ RUNNING = -1
 STEP_SMALL, DECREASE_ROUNDING, STEP_AFTER_SEARCH, STALLED = range(4)
 # How a solve's deadline is read: none, the wall clock, or the time a cost clock charges.
 NO_DEADLINE, WALL_DEADLINE, COST_DEADLINE = range(3)
-# Hessian of each QP: Gauss-Newton, or the exact one made definite by mirroring or projection.
-GAUSS_NEWTON, EXACT_MIRROR, EXACT_PROJECT = range(3)
+# How the exact Hessian is made definite: mirroring or projection (Gauss-Newton's is None).
+EXACT_MIRROR, EXACT_PROJECT = 1, 2
 #: A predicted decrease grad . d below this fraction of the cost is rounding: stop.
 DECREASE_RTOL = 1e-13
 #: Feasibility tolerance of the general rows G U <= g at the initial guess, relative to 1 + |g|.
@@ -95,6 +95,18 @@ _stage_hessian = c_function("lpppppp", returns_int=False)  # X, U, params, lam -
 _clock_gettime = c_function("ip", returns_int=True)  # clock_gettime(clockid, timespec*)
 #: Linux's CLOCK_MONOTONIC, the clock of ``time.perf_counter``.
 CLOCK_MONOTONIC = 1
+
+
+@njit(cache=True, nogil=True)
+def copy_into(dst, src):
+    """``dst[...] = src`` entry by entry, for two C-contiguous arrays of one size.
+
+    An array-to-array slice assignment compiles numba's formatted shape-mismatch message
+    for each pair of ranks (seconds of a first compile); this loop compiles to a copy.
+    """
+    d, s = dst.reshape(dst.size), src.reshape(src.size)
+    for i in range(d.size):
+        d[i] = s[i]
 
 
 @njit(cache=True, nogil=True)
@@ -137,9 +149,13 @@ def exact_hessian(model, data, X, A, B, U, params, x_ref, W, H):
     With the adjoints ``lam_N = 2 W_N e_N``, ``lam_k = 2 W_k e_k + A_k^T lam_{k+1}``, the
     exact Hessian of ``J(U)`` is ``H_GN + sum_k T_k^T L_k T_k``, where ``L_k`` is the
     Hessian of ``lam_{k+1}^T F(x_k, u_k)`` in ``(x_k, u_k)`` (the model's stage_hessian
-    kernel) and ``T_k = [dx_k/dU; du_k/dU]``.
+    kernel) and ``T_k = [dx_k/dU; du_k/dU]``. A model without that kernel (address 0)
+    makes H NaN, which ends the solve as a numerical error, rather than calling address 0.
     """
     N, nu = U.shape
+    if model[2] == 0:
+        H.fill(np.nan)
+        return
     nx = X.shape[1]
     n = N * nu
     lam = np.empty((N, nx))  # lam[k] multiplies F(x_k, u_k), i.e. the adjoint lam_{k+1}
@@ -180,12 +196,18 @@ def make_definite(H, mode, floor):
 
 @njit(cache=True, nogil=True)
 def condensed_data(X, A, B, U, x_ref, u_ref, W, R, scale, hessian, floor, model, data, params):
-    """``(J, gradient, Hessian)`` of the condensed QP at U, in unscaled inputs."""
+    """``(J, gradient, Hessian)`` of the condensed QP at U, in unscaled inputs.
+
+    ``hessian``: None for Gauss-Newton (the exact Hessian's code is then pruned before
+    numba types it), else EXACT_MIRROR or EXACT_PROJECT.
+    """
     J, grad, H = condense(X, A, B, U, x_ref, u_ref, W, R)
-    if hessian != GAUSS_NEWTON:
+    if hessian is not None:
         exact_hessian(model, data, X, A, B, U, params, x_ref, W, H)
-        # the floor is in scaled units (the QP's): divide by the scale on both sides
-        H = make_definite(H * np.outer(scale, scale), hessian, floor) / np.outer(scale, scale)
+        if _all_finite(H):  # else the QP's check ends the solve as a numerical error
+            # the floor is in scaled units (the QP's): divide by the scale on both sides
+            outer = np.outer(scale, scale)
+            H = make_definite(H * outer, hessian, floor) / outer
     return J, grad, H
 
 
@@ -239,15 +261,15 @@ def _step_bounds(ws, offset):
 def _sparse_qp(ws, X, A, B):
     """The sparse QP's q, constraint values and bounds at the iterate; returns J."""
     J, grad, q, values = sparse_terms(X, A, B, ws.U, ws.x_ref, ws.u_ref, ws.W, ws.R, ws.scale)
-    ws.grad[:] = grad
-    ws.q[:] = q
+    copy_into(ws.grad, grad)
+    copy_into(ws.q, q)
     n_values, Gs = values.size, ws.Gs.ravel()
     for k in range(ws.to_csc.size):
         e = ws.to_csc[k]
         ws.A_values[k] = values[e] if e < n_values else Gs[e - n_values]
     n_dyn = ws.settings[0].n_dyn
-    ws.lower[:n_dyn] = 0.0  # the dynamics rows; an RTI feedback moves the first ones
-    ws.upper[:n_dyn] = 0.0
+    for i in range(n_dyn):  # the dynamics rows; an RTI feedback moves the first ones
+        ws.lower[i] = ws.upper[i] = 0.0
     _step_bounds(ws, n_dyn)
     return J
 
@@ -257,8 +279,8 @@ def _condensed_qp(ws, X, A, B):
     """The condensed QP's scaled Hessian, q and bounds at the iterate; returns J."""
     s, scale = ws.settings[0], ws.scale
     J, grad, H = condensed_data(X, A, B, ws.U, ws.x_ref, ws.u_ref, ws.W, ws.R, scale,
-                                s.hessian, s.eigen_floor, ws.model, ws.model_data, ws.params)
-    ws.grad[:] = grad
+                                ws.exact, s.eigen_floor, ws.model, ws.model_data, ws.params)
+    copy_into(ws.grad, grad)
     n = scale.size
     for i in range(n):
         ws.q[i] = grad[i] * scale[i]
@@ -269,17 +291,26 @@ def _condensed_qp(ws, X, A, B):
 
 
 @njit(cache=True, nogil=True)
+def _formulation_qp(ws, sparse, X, A, B):
+    """The QP of the formulation: ``(J, its matrix's values)``; ``sparse`` None: condensed.
+
+    ``sparse`` is an argument so that numba prunes the other formulation before typing.
+    """
+    if sparse is not None:
+        return _sparse_qp(ws, X, A, B), ws.A_values
+    return _condensed_qp(ws, X, A, B), ws.H.ravel()
+
+
+@njit(cache=True, nogil=True)
 def _linearize_qp(ws):
     """Linearize at the iterate and write X, J, the gradient and the QP: ``(A, B, finite)``.
 
     ``finite``: J and every QP entry finite, no bound NaN and every lower <= upper.
     """
     X, A, B = linearize(ws.model, ws.model_data, ws.x0, ws.U, ws.params, ws.x0.size)
-    ws.X[:] = X
-    sparse = ws.settings[0].sparse
-    J = _sparse_qp(ws, X, A, B) if sparse else _condensed_qp(ws, X, A, B)
+    copy_into(ws.X, X)
+    J, matrix = _formulation_qp(ws, ws.sparse, X, A, B)
     ws.state[0].J = J
-    matrix = ws.A_values if sparse else ws.H.ravel()
     finite = np.isfinite(J) and finite_problem(ws.q, ws.lower, ws.upper, matrix, ws.Gs.ravel())
     return A, B, finite
 
@@ -307,7 +338,10 @@ def _start_at_guess(ws):
         for i in range(U.shape[1]):
             u = U[k, i] if np.isfinite(U[k, i]) else 0.0
             U[k, i] = min(max(u, lb[k, i]), ub[k, i])
-    ws.Gs[:] = ws.G * ws.scale
+    G, Gs, scale = ws.G, ws.Gs, ws.scale
+    for i in range(G.shape[0]):
+        for j in range(G.shape[1]):
+            Gs[i, j] = G[i, j] * scale[j]
     st.feasible = st.initially_feasible = _meets_rows(ws.G, ws.g, U)
 
 
@@ -357,8 +391,8 @@ def _line_search(ws, d):
         sufficient = J_try <= st.J + s.armijo * alpha * st.slope
         if np.isfinite(J_try) and (not st.feasible or sufficient):
             st.alpha = alpha
-            ws.U_try[:] = U_try
-            ws.X_try[:] = X_try
+            copy_into(ws.U_try, U_try)
+            copy_into(ws.X_try, X_try)
             return True, J_try
         alpha *= s.backtrack
     st.alpha = alpha
@@ -401,8 +435,8 @@ def _accept(ws, J_try):
     """
     st, s = ws.state[0], ws.settings[0]
     stalled = st.alpha < 1.0 and st.J - J_try <= DECREASE_RTOL * max(1.0, abs(st.J))
-    ws.U[:] = ws.U_try
-    ws.X[:] = ws.X_try
+    copy_into(ws.U, ws.U_try)
+    copy_into(ws.X, ws.X_try)
     st.J, st.feasible = J_try, True
     if st.step <= s.step_tol or stalled:
         st.status, st.detail = MINIMAL_STEP, STALLED if stalled else STEP_AFTER_SEARCH
@@ -458,24 +492,37 @@ def rti_prepare(ws):
     """
     _start_at_guess(ws)
     A, B, finite = _linearize_qp(ws)
-    if ws.settings[0].sparse:
-        ws.sensitivity[:] = A[0]
-    else:
-        ws.sensitivity[:] = x0_gradient(A, B, ws.W)
-    ws.q_prepared[:] = ws.q
+    _rti_sensitivity(ws, ws.sparse, A, B)
+    copy_into(ws.q_prepared, ws.q)
     ws.state[0].rti_ok = finite and _all_finite(ws.grad)
+
+
+@njit(cache=True, nogil=True)
+def _rti_sensitivity(ws, sparse, A, B):
+    """How x0 enters the QP: ``A_0`` (sparse) or the gradient's ``Gx`` (``sparse`` None)."""
+    if sparse is not None:
+        copy_into(ws.sensitivity, A[0])
+    else:
+        copy_into(ws.sensitivity, x0_gradient(A, B, ws.W))
+
+
+@njit(cache=True, nogil=True)
+def _rti_shifted_qp(ws, sparse, shift):
+    """The x0 terms of the feedback QP: the first dynamics rows (sparse) or q (condensed)."""
+    if sparse is not None:
+        copy_into(ws.q, ws.q_prepared)
+        for i in range(shift.size):
+            ws.lower[i] = ws.upper[i] = shift[i]
+    else:
+        for i in range(ws.q.size):
+            ws.q[i] = ws.q_prepared[i] + shift[i] * ws.scale[i]
 
 
 @njit(cache=True, nogil=True)
 def rti_shift(ws):
     """The feedback QP at the measured ``x0_feedback``; False if it is not finite."""
     shift = ws.sensitivity @ (ws.x0_feedback - ws.x0)
-    if ws.settings[0].sparse:
-        ws.q[:] = ws.q_prepared
-        ws.lower[:shift.size] = shift
-        ws.upper[:shift.size] = shift
-    else:
-        ws.q[:] = ws.q_prepared + shift * ws.scale
+    _rti_shifted_qp(ws, ws.sparse, shift)
     return ws.state[0].rti_ok and _all_finite(ws.q) and _all_finite(shift)
 
 
@@ -493,13 +540,13 @@ def rti_step(ws, usable, qp_iterations, has_duals):
     usable = usable and _all_finite(ws.dz)
     if usable:
         d = (ws.dz * ws.scale).reshape(ws.U.shape)
-        ws.U_try[:] = np.minimum(np.maximum(ws.U + d, ws.lb), ws.ub)
+        copy_into(ws.U_try, np.minimum(np.maximum(ws.U + d, ws.lb), ws.ub))
         st.status = MAX_ITERATIONS
     else:
-        ws.U_try[:] = ws.U
+        copy_into(ws.U_try, ws.U)
         st.status = QP_FAILED
-    ws.X_try[:] = rollout(ws.model, ws.model_data, ws.x0_feedback, ws.U_try, ws.params,
-                          ws.x0.size)
+    copy_into(ws.X_try, rollout(ws.model, ws.model_data, ws.x0_feedback, ws.U_try, ws.params,
+                                ws.x0.size))
     st.J = cost(ws.X_try, ws.U_try, ws.x_ref, ws.u_ref, ws.W, ws.R)
     return usable
 

@@ -15,6 +15,9 @@ from .callbacks import PythonKernels
 from .iteration_qp import IterationQP
 from .workspace import WorkspaceArrays, entry_point
 
+#: The types of a QP's outcome as the compiled steps take it: (usable, iterations, has_duals).
+_OUTCOME = (True, 0, True)
+
 
 class PlainSQP:
     """The plain driver of one solver.
@@ -28,10 +31,13 @@ class PlainSQP:
     callbacks : PythonKernels, optional
         The model's callbacks, when it has no C kernels: their exceptions are raised
         here, after the compiled call that met them.
+    rti : bool
+        Whether the RTI steps' entries are loaded here too; else at the first
+        :meth:`prepare`.
     """
 
     def __init__(self, qp: IterationQP, arrays: WorkspaceArrays,
-                 callbacks: PythonKernels | None) -> None:
+                 callbacks: PythonKernels | None, rti: bool = False) -> None:
         self.qp = qp
         self.arrays = arrays
         self.ws = arrays.pack()  #: the packed workspace the compiled steps take
@@ -39,12 +45,20 @@ class PlainSQP:
         self._failure = ""  #: why the last QP gave no step
         self._phases = (0.0, 0.0)  #: the backend's phase times when the solve began
         # the steps' compiled entries, loaded here, where no step is timed
-        ws, outcome = self.ws, (True, 0, True)  # (usable, iterations, has_duals)
-        self._begin, self._prepare, self._shift = (
-            entry_point(f, ws) for f in (kernel.begin_entry, kernel.rti_prepare_entry,
-                                         kernel.rti_shift_entry))
-        self._after_qp, self._step = (entry_point(f, ws, *outcome)
-                                      for f in (kernel.after_qp_entry, kernel.rti_step_entry))
+        self._begin = entry_point(kernel.begin_entry, self.ws)
+        self._after_qp = entry_point(kernel.after_qp_entry, self.ws, *_OUTCOME)
+        self._rti: tuple | None = None  #: the RTI steps' entries, once loaded
+        if rti:
+            self.rti_entries()
+
+    def rti_entries(self) -> tuple:
+        """The RTI steps' entries (prepare, shift, step), loaded on first use."""
+        if self._rti is None:
+            ws = self.ws
+            self._rti = (entry_point(kernel.rti_prepare_entry, ws),
+                         entry_point(kernel.rti_shift_entry, ws),
+                         entry_point(kernel.rti_step_entry, ws, *_OUTCOME))
+        return self._rti
 
     def repack(self) -> None:
         """Pack the workspace again, after one of its arrays was replaced."""
@@ -59,17 +73,18 @@ class PlainSQP:
 
     def prepare(self) -> None:
         """RTI preparation."""
-        self._call(self._prepare, self.ws)
+        self._call(self.rti_entries()[0], self.ws)
 
     def feedback(self) -> None:
         """RTI feedback: the prepared QP at the measured state, one full step."""
         self._phases = self._phase_time()
         self._failure = kernel.UNSOLVED
         self.arrays.state[0]["qp_seconds"] = 0.0
+        _, shift, step = self.rti_entries()
         outcome = (False, 0, False)
-        if self._call(self._shift, self.ws):
+        if self._call(shift, self.ws):
             outcome = self._solve_qp()
-        self._call(self._step, self.ws, *outcome)
+        self._call(step, self.ws, *outcome)
 
     def qp_failure(self) -> str:
         """Why the last QP gave no step, in its backend's words."""

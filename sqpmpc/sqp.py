@@ -43,7 +43,8 @@ SCALE_LIMIT = 1e8
 #: Hessians of the QPs: Gauss-Newton, or the exact Lagrangian Hessian made positive
 #: definite (``exact`` is ``exact-mirror``, chosen by measurement: docs/engine.md).
 HESSIANS = ("gauss-newton", "exact", "exact-mirror", "exact-project")
-_HESSIAN_CODES = {"gauss-newton": kernel.GAUSS_NEWTON, "exact": kernel.EXACT_MIRROR,
+#: Each Hessian as the workspace's ``exact`` field: None prunes the exact Hessian's code.
+_HESSIAN_CODES = {"gauss-newton": None, "exact": kernel.EXACT_MIRROR,
                   "exact-mirror": kernel.EXACT_MIRROR, "exact-project": kernel.EXACT_PROJECT}
 #: ``compiled`` choices: ``auto`` takes the compiled path where it can run.
 COMPILED = ("auto", True, False)
@@ -208,11 +209,16 @@ class SQPSolver:
         Run each SQP solve in compiled code on OSQP's C API (:mod:`sqpmpc.compiled`).
         ``auto`` does so on native OSQP with a model that offers C kernels, and warns once
         if the installed osqp has no usable C API; ``False`` keeps the plain driver.
+    rti : bool
+        Load the real-time iteration's compiled calls at construction too (a solver
+        built without it loads them at its first :meth:`prepare`, compiling them there if
+        no cache has them): ``NMPC(rti=True)`` passes it.
     """
 
     def __init__(self, ocp: OCP, backend: str | QPBackend = "osqp",
                  settings: SQPSettings | None = None, formulation: str = DEFAULT_FORMULATION,
-                 hessian: str = "gauss-newton", compiled: bool | str = "auto") -> None:
+                 hessian: str = "gauss-newton", compiled: bool | str = "auto",
+                 rti: bool = False) -> None:
         self.ocp = ocp
         self.backend = make_backend(backend)
         self.settings = settings or SQPSettings()
@@ -221,6 +227,7 @@ class SQPSolver:
         if compiled not in COMPILED:
             raise InvalidParameterError(f"compiled must be 'auto', True or False, got {compiled!r}")
         self.hessian = hessian
+        self.rti = bool(rti)  #: whether the RTI calls were loaded at construction
         self.scale = _input_scale(ocp)  #: each input's scale: its half bound range
         self.formulation = choose_formulation(formulation, ocp.horizon, ocp.nu, self.backend,
                                               hessian)
@@ -247,7 +254,7 @@ class SQPSolver:
     def _model_kernels(self, hessian: str) -> CompiledKernels:
         dyn = self.ocp.dynamics
         if isinstance(dyn, CompiledDynamics):
-            kernels = dyn.kernels()
+            kernels = dyn.kernels(second_order=hessian != "gauss-newton")
         else:
             assert self._callbacks is not None
             kernels = self._callbacks.kernels
@@ -281,16 +288,15 @@ class SQPSolver:
         """The driver of the chosen path, on the workspace's arrays."""
         if self._compiled:
             assert isinstance(self.backend, OSQPBackend)
-            return CompiledSQP(self._arrays, self.backend.settings, self._structure)
+            return CompiledSQP(self._arrays, self.backend.settings, self._structure, self.rti)
         qp = make_iteration_qp(self.formulation, self.backend, self._structure)
-        return PlainSQP(qp, self._arrays, self._callbacks)
+        return PlainSQP(qp, self._arrays, self._callbacks, self.rti)
 
     def _settings(self) -> np.ndarray:
         s, st = self.settings, self._structure
         floor = 2.0 * float(np.linalg.eigvalsh(self.ocp.R).min()) * float(self.scale.min()) ** 2
         record = np.zeros(1, SETTINGS)
         record[0] = (s.kkt_tol, s.step_tol, s.armijo, s.backtrack, s.min_alpha, floor,
-                     _HESSIAN_CODES[self.hessian], st is not None,
                      0 if st is None else st.N * st.nx)
         return record
 
@@ -306,6 +312,7 @@ class SQPSolver:
             rows, n_var, H, A_values = st.n_rows, st.n, f((0, 0)), f(st.to_csc.size)
             sensitivity, to_csc = f((nx, nx)), st.to_csc
         return WorkspaceArrays(
+            sparse=None if st is None else True, exact=_HESSIAN_CODES[self.hessian],
             model=k.addresses, model_data=np.ascontiguousarray(k.data, dtype=np.float64),
             W=np.ascontiguousarray(ocp.stage_weights, dtype=np.float64),
             R=np.ascontiguousarray(ocp.R, dtype=np.float64), scale=self.scale,

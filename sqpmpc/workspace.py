@@ -2,8 +2,11 @@
 
 Compiled code reads a :class:`Workspace` (a numba ``structref``); Python keeps a
 :class:`WorkspaceArrays` of the same numpy arrays, so it writes a solve's inputs and
-reads its outcome without a call into compiled code. Scalars live in three one-entry
-structured arrays, typed records both sides read by field name:
+reads its outcome without a call into compiled code. Two fields are not arrays but
+choices fixed at set-up, None or a value (``sparse``, ``exact``): numba prunes a branch on
+``is None`` before it types it, so each solver compiles only the formulation and the
+Hessian it uses. Scalars live in three one-entry structured arrays, typed records both
+sides read by field name:
 
 - ``settings`` (:data:`SETTINGS`): the solver's constants;
 - ``options`` (:data:`OPTIONS`): one solve's iteration cap and deadline;
@@ -49,11 +52,11 @@ _entries: dict[tuple, object] = {}
 _KINDS = {int: np.int64, float: np.float64, bool: np.bool_}
 #: The ``state`` record's dtype, field by field that of :class:`Outcome`.
 STATE = np.dtype([(name, _KINDS[kind]) for name, kind in get_type_hints(Outcome).items()])
-#: The solver's constants: loop settings, the Hessian and the formulation.
+#: The solver's constants: loop settings, the exact Hessian's floor, the dynamics rows.
 SETTINGS = np.dtype([("kkt_tol", np.float64), ("step_tol", np.float64),
                      ("armijo", np.float64), ("backtrack", np.float64),
                      ("min_alpha", np.float64), ("eigen_floor", np.float64),
-                     ("hessian", np.int64), ("sparse", np.bool_), ("n_dyn", np.int64)])
+                     ("n_dyn", np.int64)])
 #: One solve's options: the iteration cap and the deadline (sqpmpc.kernel.past_deadline).
 OPTIONS = np.dtype([("max_iter", np.int64), ("deadline_kind", np.int64),
                     ("deadline", np.float64), ("cost_start", np.float64),
@@ -64,6 +67,12 @@ OPTIONS = np.dtype([("max_iter", np.int64), ("deadline_kind", np.int64),
 class WorkspaceArrays:
     """The arrays of one solver, in the field order of :class:`Workspace`."""
 
+    #: the sparse formulation: True; the condensed one: None (its type prunes the other's
+    #: code before numba types it, so a solver compiles only its own formulation)
+    sparse: bool | None
+    #: the exact Hessian's convexification (kernel.EXACT_MIRROR or EXACT_PROJECT); the
+    #: Gauss-Newton Hessian: None, whose type prunes the exact Hessian's code likewise
+    exact: int | None
     model: np.ndarray  #: the model's kernel addresses (linearize, rollout, stage_hessian)
     model_data: np.ndarray  #: the model's constants
     W: np.ndarray  #: stage weights (N + 1, nx, nx)
@@ -113,9 +122,11 @@ class WorkspaceArrays:
     Ax: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: condensed [I; G S], CSC
     y_warm: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: the last usable duals
     x_warm: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: primal warm start (0)
-    osqp_times: np.ndarray = field(default_factory=lambda: np.zeros(2))  #: own update, solve (s)
-    #: the last QP's status_val (-1: its data refused; sqpmpc.compiled.NO_QP: not solved)
-    osqp_code: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
+    #: the QP solver's own set-up/update and solve seconds in one solve
+    qp_times: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    #: the last QP's status (OSQP's status_val, -1: its data refused; sqpmpc.compiled.NO_QP:
+    #: not solved)
+    qp_code: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
     triu_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  #: of Px
     triu_cols: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     input_columns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  #: in z

@@ -225,7 +225,7 @@ def test_the_exact_hessian_matches_differences_of_the_gradient(subsystem):
     R = np.eye(dyn.nu) * 1e-4
     X, A, B = dyn.linearize(x0, U, params)
     H = condense(X, A, B, U, x_ref, np.zeros_like(U), W, R)[2]
-    k = dyn.kernels()
+    k = dyn.kernels(second_order=True)
     kernel.exact_hessian(k.addresses, k.data, X, A, B, U, params, x_ref, W, H)
     h = 1e-3
     n = U.size

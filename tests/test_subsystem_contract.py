@@ -47,7 +47,7 @@ def _c_linearize(dyn, z0, U, params):
 
 
 def _c_hessian(dyn, Z, U, params, lam):
-    k = dyn.kernels()
+    k = dyn.kernels(second_order=True)
     n = U.shape[0]
     L = np.empty((n, dyn.nx + 1, dyn.nx + 1))
     _HESSIAN(k.stage_hessian)(n, _ptr(k.data), _ptr(Z), _ptr(U), _ptr(params), _ptr(lam),

@@ -39,7 +39,8 @@ def engine(horizon: int, backend: str = "osqp", rti: bool = False, **options) ->
     """
 
     def make_solve(reference: FalconReference) -> Solve:
-        nmpc = NMPC(FalconVehicle(), reference, horizon=horizon, backend=backend, **options)
+        nmpc = NMPC(FalconVehicle(), reference, horizon=horizon, backend=backend, rti=rti,
+                    **options)
         times = np.arange(horizon + 1) * DT
 
         def solve(t: float, x: np.ndarray, U_warm: np.ndarray) -> Outcome:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import carray, cfunc, njit, types
 
+from sqpmpc.kernel import copy_into
+
 from . import kernels
 from .kernels import N_STAGE_PARAMS
 
@@ -41,25 +43,40 @@ def linearize(N, data_ptr, x0, U, params, X, A, B):
     Xk, Ak, Bk = kernels.linearize(carray(x0, (nz,)), carray(U, (N, nu)),
                                    carray(params, (N, N_STAGE_PARAMS)), theta, dt, method,
                                    states, input_map)
-    carray(X, (N + 1, nz))[:] = Xk
-    carray(A, (N, nz, nz))[:] = Ak
-    carray(B, (N, nz, nu))[:] = Bk
+    copy_into(carray(X, (N + 1, nz)), Xk)
+    copy_into(carray(A, (N, nz, nz)), Ak)
+    copy_into(carray(B, (N, nz, nu)), Bk)
 
 
 @cfunc(types.void(types.int64, _D, _D, _D, _D, _D), cache=True)
 def rollout(N, data_ptr, x0, U, params, X):
     """X (N+1, nz) under the inputs U (N, nu)."""
     theta, dt, method, states, input_map, nz, nu = _unpack(data_ptr)
-    carray(X, (N + 1, nz))[:] = kernels.rollout(carray(x0, (nz,)), carray(U, (N, nu)),
-                                                carray(params, (N, N_STAGE_PARAMS)), theta, dt,
-                                                method,
-                                                states, input_map)
+    copy_into(carray(X, (N + 1, nz)), kernels.rollout(carray(x0, (nz,)), carray(U, (N, nu)),
+                                                      carray(params, (N, N_STAGE_PARAMS)),
+                                                      theta, dt, method, states, input_map))
 
 
-@cfunc(types.void(types.int64, _D, _D, _D, _D, _D, _D), cache=True)
-def stage_hessian(N, data_ptr, X, U, params, lam, L):
+def _stage_hessian(N, data_ptr, X, U, params, lam, L):
     """L (N, nz+nu, nz+nu): Hessians of lam_k^T F(z_k, u_k), explicit Euler only."""
     theta, dt, method, states, input_map, nz, nu = _unpack(data_ptr)
-    carray(L, (N, nz + nu, nz + nu))[:] = kernels.stage_hessians(
+    copy_into(carray(L, (N, nz + nu, nz + nu)), kernels.stage_hessians(
         carray(X, (N + 1, nz)), carray(U, (N, nu)), carray(params, (N, N_STAGE_PARAMS)),
-        carray(lam, (N, nz)), theta, dt, states)
+        carray(lam, (N, nz)), theta, dt, states))
+
+
+_STAGE_HESSIAN: list = []  #: the stage-Hessian cfunc, once it is compiled
+
+
+def stage_hessian_address() -> int:
+    """The stage-Hessian cfunc's address; it is compiled (or loaded) on first use only.
+
+    Only the exact Hessian calls it, so a solver of the Gauss-Newton Hessian never
+    compiles it.
+    """
+    if not _STAGE_HESSIAN:
+        _STAGE_HESSIAN.append(cfunc(types.void(types.int64, _D, _D, _D, _D, _D, _D),
+                                    cache=True)(_stage_hessian))
+    address = _STAGE_HESSIAN[0].address
+    assert address
+    return int(address)

@@ -103,10 +103,15 @@ class FalconDynamics:
                                         "use method='euler' for the exact Hessian")
         return kernels.stage_hessians(Z, U, params, lam, self.theta, self.dt, self.states)
 
-    def kernels(self) -> CompiledKernels:
-        """The C kernels of :mod:`.ckernels` for the engine's compiled path."""
-        if self._kernels is None:
-            hessian = _address(ckernels.stage_hessian) if self._method == kernels.EULER else 0
+    def kernels(self, second_order: bool = False) -> CompiledKernels:
+        """The C kernels of :mod:`.ckernels` for the engine's compiled path.
+
+        The stage Hessian's (explicit Euler only) is compiled and given only when
+        ``second_order`` asks for it; its address is 0 otherwise.
+        """
+        second_order = second_order and self._method == kernels.EULER
+        if self._kernels is None or (second_order and not self._kernels.stage_hessian):
+            hessian = ckernels.stage_hessian_address() if second_order else 0
             data = ckernels.kernel_data(self.theta, self.dt, self._method, self.states,
                                         self.input_map)
             self._kernels = CompiledKernels(_address(ckernels.linearize),

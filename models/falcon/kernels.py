@@ -184,7 +184,8 @@ def rollout(z0, U, params, theta, dt, method, states, input_map):
     N = U.shape[0]
     nz = states.size
     Z = np.empty((N + 1, nz))
-    Z[0] = z0
+    for i in range(nz):  # a loop: a slice assignment compiles numba's error message
+        Z[0, i] = z0[i]
     for k in range(N):
         x = _embed(Z[k], params[k], states)
         tau = _thrust(params[k], input_map, U[k])
@@ -203,7 +204,8 @@ def linearize(z0, U, params, theta, dt, method, states, input_map):
     Z = np.empty((N + 1, nz))
     A = np.empty((N, nz, nz))
     B = np.empty((N, nz, nu))
-    Z[0] = z0
+    for i in range(nz):  # a loop: a slice assignment compiles numba's error message
+        Z[0, i] = z0[i]
     xn, Ax, Bt = np.empty(6), np.empty((6, 6)), np.empty((6, 3))
     for k in range(N):
         x = _embed(Z[k], params[k], states)

@@ -103,11 +103,11 @@ class NMPC:
         self.vehicle = vehicle
         self.reference = reference
         self.ocp = centralized_ocp(vehicle, self.horizon)
-        self.solver = SQPSolver(self.ocp, backend, controller_settings(settings), formulation,
-                                hessian, compiled)
         if rti and hessian != "gauss-newton":
             raise InvalidParameterError("the real-time iteration uses the Gauss-Newton Hessian;"
                                         f" got hessian={hessian!r}: drop one of the two")
+        self.solver = SQPSolver(self.ocp, backend, controller_settings(settings), formulation,
+                                hessian, compiled, rti=rti)
         self.rti = bool(rti)
         self.safe = SafeCommand(vehicle, law)
         self._steps = np.arange(self.horizon + 1) * vehicle.dt
