@@ -1,4 +1,4 @@
-"""The compiled driver: each SQP solve in one numba call on OSQP's C API.
+"""The compiled drivers: each SQP solve in one numba call on OSQP's or DAQP's C API.
 
 The loop is :mod:`sqpmpc.kernel`'s (``begin; while running: QP; after_qp``); what this
 module adds is the QP: the workspace's QP handed to OSQP in its own form (bounds clamped
@@ -8,6 +8,11 @@ and solved through the C API, its step and duals copied back. The plain driver
 on the same neutral data (:func:`~sqpmpc.qp.osqp_native.neutral_condensed`,
 :meth:`sqpmpc.sparse.SparseStructure.neutral`) and then update the vectors before the
 matrices, so the two see the same sequence of calls and return the same iterates.
+
+On DAQP (the condensed formulation only) the QP goes to ``daqp_quadprog`` as the
+workspace holds it, the dense scaled H and ``G S`` in place, the bounds clamped to
++-DAQP_INF; the working set starts from the last usable QP's multipliers, as the plain
+driver's ``daqp.solve(..., dual_start=)`` starts it (:mod:`sqpmpc.qp.daqp_c`).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from .kernel import (
     rti_shift,
     rti_step,
 )
+from .qp.daqp_c import CDAQP, clamp_bounds, solve_dense, usable_exit
+from .qp.daqp_native import exit_text
 from .qp.osqp_c import (
     CWorkspace,
     c_api,
@@ -335,3 +342,85 @@ class CompiledSQP(_CompiledDriver):
         if code == NO_QP:
             return UNSOLVED
         return REFUSED if code == -1 else self.workspace.status_text()
+# -- the QP on DAQP's C API ------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _solve_daqp(ws):
+    """DAQP's solve of the condensed QP, warm-started; step and duals copied back."""
+    clamp_bounds(ws.lower, ws.upper, ws.daqp_lower, ws.daqp_upper)
+    info = (ws.daqp_exitflag, ws.daqp_iter, ws.daqp_setup_time, ws.daqp_solve_time)
+    code, iterations = solve_dense(ws.daqp_handle, info, ws.daqp_sense, ws.y_warm, ws.qp_times)
+    copy_into(ws.dz, ws.daqp_x)
+    copy_into(ws.y, ws.daqp_lam)
+    ws.qp_code[0] = code
+    return code, iterations
+
+
+@njit(cache=True, nogil=True)
+def sqp_loop_daqp(ws):
+    """One SQP solve with each QP on DAQP; the outcome in the workspace's ``state``."""
+    ws.qp_times[:] = 0.0
+    clock = ws.options[0].clock
+    begin(ws)
+    while ws.state[0].status == RUNNING:
+        start = monotonic(clock)
+        code, iterations = _solve_daqp(ws)
+        ws.state[0].qp_seconds += monotonic(clock) - start
+        if after_qp(ws, usable_exit(code), iterations, True):
+            copy_into(ws.y_warm, ws.daqp_lam)
+
+
+@njit(cache=True, nogil=True)
+def rti_prepare_daqp(ws):
+    """RTI preparation; DAQP factors H in the feedback, with the rest of its set-up."""
+    rti_prepare(ws)
+
+
+@njit(cache=True, nogil=True)
+def rti_feedback_daqp(ws):
+    """RTI feedback on DAQP: the prepared QP at the measured state, one full step."""
+    ws.qp_times[:] = 0.0
+    clock = ws.options[0].clock
+    start = monotonic(clock)
+    code, iterations = NO_QP, 0
+    ws.qp_code[0] = NO_QP
+    if rti_shift(ws):
+        code, iterations = _solve_daqp(ws)
+    ws.state[0].qp_seconds = monotonic(clock) - start
+    if rti_step(ws, usable_exit(code), iterations, True):
+        copy_into(ws.y_warm, ws.daqp_lam)
+
+
+class CompiledDAQP(_CompiledDriver):
+    """The compiled driver of one solver on DAQP (condensed QPs): its C problem and calls.
+
+    Parameters
+    ----------
+    arrays : WorkspaceArrays
+        The solver's workspace (condensed); its DAQP fields are filled here.
+    options : dict
+        DAQP's settings by name (:attr:`sqpmpc.qp.daqp_native.DAQPBackend.options`).
+    rti : bool
+        Whether the RTI calls are compiled (or loaded) here too; else on the first
+        :meth:`prepare`.
+    """
+
+    LOOP = sqp_loop_daqp
+    RTI = (rti_prepare_daqp, rti_feedback_daqp)
+
+    def __init__(self, arrays: WorkspaceArrays, options: dict, rti: bool = False) -> None:
+        rows = arrays.lower.size
+        arrays.daqp_lower, arrays.daqp_upper = np.zeros(rows), np.zeros(rows)
+        self.problem = CDAQP(arrays.H, arrays.q, arrays.Gs, arrays.daqp_upper,
+                             arrays.daqp_lower, options)
+        p = self.problem
+        arrays.daqp_handle, arrays.daqp_sense = p.handle, p.sense
+        arrays.daqp_x, arrays.daqp_lam = p.x, p.lam
+        (arrays.daqp_exitflag, arrays.daqp_iter, arrays.daqp_setup_time,
+         arrays.daqp_solve_time) = p.info
+        arrays.y_warm = np.zeros(rows)
+        self._load(arrays, rti)
+
+    def qp_failure(self) -> str:
+        """Why the last QP gave no step, in DAQP's terms."""
+        code = int(self.arrays.qp_code[0])
+        return UNSOLVED if code == NO_QP else exit_text(code)

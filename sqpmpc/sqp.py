@@ -5,8 +5,8 @@ paper writes them. The Gauss-Newton Hessian ``2 (S^T W S + R)`` is positive
 semidefinite (definite, since R is), so every QP is convex.
 
 The loop and its decisions are :mod:`sqpmpc.kernel`'s, run by one of two drivers: the
-compiled one on OSQP's C API (:mod:`sqpmpc.compiled`) or the plain one on any backend
-(:mod:`sqpmpc.plain`). Both read and write one workspace (:mod:`sqpmpc.workspace`).
+compiled one on OSQP's or DAQP's C API (:mod:`sqpmpc.compiled`) or the plain one on any
+backend (:mod:`sqpmpc.plain`). Both read and write one workspace (:mod:`sqpmpc.workspace`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from . import kernel
 from .callbacks import PythonKernels
 from .ccall import monotonic_clock
 from .clock import Clock
-from .compiled import CompiledSQP, c_api_reason, compiled_unavailable
+from .compiled import CompiledDAQP, CompiledSQP, c_api_reason, compiled_unavailable
 from .dynamics import CompiledDynamics, CompiledKernels
 from .errors import DimensionError, InvalidParameterError, unknown_name
 from .flops import sqp_flops
@@ -30,7 +30,7 @@ from .iteration_qp import DEFAULT_FORMULATION, choose_formulation, make_iteratio
 from .kernel import SQPStatus
 from .ocp import OCP
 from .plain import PlainSQP
-from .qp import OSQPBackend, QPBackend, make_backend
+from .qp import DAQPBackend, OSQPBackend, QPBackend, daqp_c, make_backend
 from .sparse import SparseStructure
 from .validation import positive_float, positive_int
 from .workspace import OPTIONS, SETTINGS, STATE, Outcome, WorkspaceArrays
@@ -206,9 +206,10 @@ class SQPSolver:
         ``gauss-newton`` or ``exact`` (see :data:`HESSIANS`); exact needs the condensed
         formulation and a model with second-order kernels.
     compiled : {"auto", True, False}
-        Run each SQP solve in compiled code on OSQP's C API (:mod:`sqpmpc.compiled`).
-        ``auto`` does so on native OSQP with a model that offers C kernels, and warns once
-        if the installed osqp has no usable C API; ``False`` keeps the plain driver.
+        Run each SQP solve in compiled code on OSQP's or DAQP's C API
+        (:mod:`sqpmpc.compiled`). ``auto`` does so on native OSQP, or native DAQP on the
+        condensed formulation, with a model that offers C kernels, and warns once if the
+        installed solver has no usable C API; ``False`` keeps the plain driver.
     rti : bool
         Load the real-time iteration's compiled calls at construction too (a solver
         built without it loads them at its first :meth:`prepare`, compiling them there if
@@ -267,15 +268,18 @@ class SQPSolver:
     def _compiled_path(self, compiled) -> bool:
         if compiled is False:
             return False
-        installed = ""  # why the installed osqp's C API cannot be used: warned once
-        if not isinstance(self.backend, OSQPBackend):
-            reason = f"backend {self.backend.name!r} is not native OSQP"
-        elif type(self.backend).solve is not OSQPBackend.solve:
-            reason = f"{type(self.backend).__name__} overrides OSQPBackend.solve"
+        installed = ""  # why the installed solver's C API cannot be used: warned once
+        native = self._native_class()
+        if native is None:
+            reason = (f"backend {self.backend.name!r} is not native OSQP, nor native DAQP on "
+                      "the condensed formulation")
+        elif type(self.backend).solve is not native.solve:
+            reason = f"{type(self.backend).__name__} overrides {native.__name__}.solve"
         elif self._callbacks is not None:
             reason = "the model offers no C kernels (sqpmpc.dynamics.CompiledDynamics)"
         else:
-            reason = installed = c_api_reason()
+            reason = installed = (c_api_reason() if native is OSQPBackend
+                                  else daqp_c.c_api()[1])
         if reason:
             if compiled is True:
                 raise InvalidParameterError(f"compiled=True cannot run: {reason}")
@@ -284,8 +288,18 @@ class SQPSolver:
             return False
         return True
 
-    def _new_driver(self) -> CompiledSQP | PlainSQP:
+    def _native_class(self) -> type[OSQPBackend] | type[DAQPBackend] | None:
+        """The native backend class whose C API the compiled path would call, if any."""
+        if isinstance(self.backend, OSQPBackend):
+            return OSQPBackend
+        if isinstance(self.backend, DAQPBackend) and self.formulation == "condensed":
+            return DAQPBackend
+        return None
+
+    def _new_driver(self) -> CompiledSQP | CompiledDAQP | PlainSQP:
         """The driver of the chosen path, on the workspace's arrays."""
+        if self._compiled and isinstance(self.backend, DAQPBackend):
+            return CompiledDAQP(self._arrays, self.backend.options, self.rti)
         if self._compiled:
             assert isinstance(self.backend, OSQPBackend)
             return CompiledSQP(self._arrays, self.backend.settings, self._structure, self.rti)

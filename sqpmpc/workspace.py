@@ -12,8 +12,9 @@ sides read by field name:
 - ``options`` (:data:`OPTIONS`): one solve's iteration cap and deadline;
 - ``state`` (:class:`Outcome`): where the loop stands, and at its end how it ended.
 
-The compiled driver's fields come last: OSQP's C solver (its handle, views of its
-solution and info memory) and the buffers of the QP in OSQP's own form.
+The compiled drivers' fields come last: OSQP's C solver (its handle, views of its
+solution and info memory) and the buffers of the QP in OSQP's own form, then DAQP's C
+problem likewise; a driver leaves the other solver's fields empty.
 
 A call with one record costs less than one with its arrays spelled out: the dispatch of
 a numba function grows with the number of arguments (docs/engine.md, "The workspace").
@@ -124,12 +125,24 @@ class WorkspaceArrays:
     x_warm: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: primal warm start (0)
     #: the QP solver's own set-up/update and solve seconds in one solve
     qp_times: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    #: the last QP's status (OSQP's status_val, -1: its data refused; sqpmpc.compiled.NO_QP:
-    #: not solved)
+    #: the last QP's status (OSQP's status_val, -1: its data refused; DAQP's exit flag;
+    #: sqpmpc.compiled.NO_QP: not solved)
     qp_code: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
     triu_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  #: of Px
     triu_cols: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     input_columns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  #: in z
+    # DAQP's C problem as the compiled driver reaches it (sqpmpc.qp.daqp_c.CDAQP); empty
+    # on every other driver
+    daqp_handle: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  #: addresses
+    daqp_sense: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  #: states
+    daqp_lower: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: clamped bounds
+    daqp_upper: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    daqp_x: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: DAQP's solution
+    daqp_lam: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: its multipliers
+    daqp_exitflag: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  #: result
+    daqp_iter: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  #: result
+    daqp_setup_time: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: result (s)
+    daqp_solve_time: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: result (s)
 
     def pack(self) -> Workspace:
         """The compiled record of these arrays (they are shared, not copied)."""

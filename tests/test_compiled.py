@@ -12,7 +12,7 @@ from sqpmpc import OCP, SQPSolver, kernel
 from sqpmpc.condensing import condense
 from sqpmpc.controllers import MDMPC, NMPC, centralized_ocp
 from sqpmpc.errors import InvalidParameterError
-from sqpmpc.qp import OSQPBackend, OSQPSettings, osqp_c
+from sqpmpc.qp import OSQPBackend, OSQPSettings, daqp_c, osqp_c
 from sqpmpc.sqp import SQPSettings
 
 X0 = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -56,10 +56,53 @@ def test_compiled_mdmpc_with_its_contraction_rows_equals_the_python_loop():
 
 
 def test_qpsolvers_backends_keep_the_python_path():
-    solver = SQPSolver(centralized_ocp(FalconVehicle(), 5), backend="daqp")
+    solver = SQPSolver(centralized_ocp(FalconVehicle(), 5), backend="clarabel")
     assert not solver.compiled
-    with pytest.raises(InvalidParameterError, match="not native OSQP"):
-        SQPSolver(centralized_ocp(FalconVehicle(), 5), backend="daqp", compiled=True)
+    with pytest.raises(InvalidParameterError, match="not native OSQP, nor native DAQP"):
+        SQPSolver(centralized_ocp(FalconVehicle(), 5), backend="clarabel", compiled=True)
+    with pytest.raises(InvalidParameterError, match="not native OSQP, nor native DAQP"):
+        SQPSolver(centralized_ocp(FalconVehicle(), 5), backend="qpsolvers:daqp", compiled=True)
+
+
+# -- DAQP's C API ---------------------------------------------------------------------------
+def test_daqp_c_api_passes_its_layout_checks():
+    api, why = daqp_c.c_api()
+    assert api is not None, why
+
+
+@pytest.mark.parametrize("rti", [False, True])
+def test_compiled_daqp_nmpc_closed_loop_equals_the_python_loop(rti):
+    reference = _reference()
+    controllers = [NMPC(FalconVehicle(), reference, horizon=5, backend="daqp", rti=rti,
+                        compiled=compiled) for compiled in (True, False)]
+    assert [c.solver.compiled for c in controllers] == [True, False]
+    runs = [_loop(c, 30) for c in controllers]
+    for (u_c, sqp_c, qp_c, st_c), (u_p, sqp_p, qp_p, st_p) in zip(*runs, strict=True):
+        assert (sqp_c, qp_c, st_c) == (sqp_p, qp_p, st_p)
+        np.testing.assert_allclose(u_c, u_p, rtol=0, atol=1e-9)
+
+
+def test_compiled_daqp_mdmpc_with_its_contraction_rows_equals_the_python_loop():
+    reference = _reference()
+    law = Backstepping(reference)
+    compiled = MDMPC(FalconVehicle(), reference, law=law, horizon=5, backend="daqp")
+    python = MDMPC(FalconVehicle(), reference, law=law, horizon=5, backend="daqp")
+    for prob in python.problems(5):
+        prob.solver = SQPSolver(prob.ocp, "daqp", prob.solver.settings, "condensed",
+                                compiled=False)
+    assert all(p.solver.compiled for p in compiled.problems(5))
+    for a, b in zip(_loop(compiled, 25), _loop(python, 25), strict=True):
+        assert a[1:] == b[1:]
+        np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+
+
+def test_compiled_daqp_agrees_with_tight_osqp():
+    """The QP's answer does not depend on the solver: DAQP's SQP solve is tight OSQP's."""
+    ocp, x0, U, x_ref = _ocp_data(seed=3)
+    daqp_run = SQPSolver(ocp, "daqp", compiled=True).solve(x0, x_ref, U0=U)
+    osqp_run = SQPSolver(ocp, _tight()).solve(x0, x_ref, U0=U)
+    assert daqp_run.status.usable and osqp_run.status.usable
+    np.testing.assert_allclose(daqp_run.U, osqp_run.U, rtol=0, atol=1e-3)  # N
 
 
 def test_an_untested_osqp_warns_once_and_keeps_to_python(monkeypatch):
