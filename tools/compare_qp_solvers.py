@@ -7,7 +7,8 @@ variants alternate within each round, so a load change hits them alike; a row gi
 median step (ms, the whole ``command``), its ratio to the first variant's, the mean SQP
 and QP iterations a step, the position RMSE, and (NMPC) the largest first-thrust
 difference to a tight OSQP solve at the states the loop visited (every 10th step, the
-same warm start).
+same warm start); under each NMPC row, the median phases of a step over all rounds
+(:class:`sqpmpc.sqp.Timings`) and of the Python around the solve (the step less it).
 
     PYTHONPATH=. python tools/compare_qp_solvers.py [--horizons 5,10,20] [--steps 300]
         [--rounds 3] [--variants "osqp sparse,daqp condensed"]
@@ -43,20 +44,25 @@ DEFAULT_VARIANTS = "osqp condensed,osqp sparse,daqp condensed"
 def _loop(nmpc, reference: FalconReference, steps: int) -> dict:
     nmpc.command(0.0, X0)  # untimed: loads what the controller runs
     nmpc.reset()
-    x, times, sqp, qp, errors, states = X0.copy(), [], [], [], [], []
+    phases = nmpc.solver.track_phases() if isinstance(nmpc, NMPC) else {}
+    x, times, sqp, qp, errors, states, split = X0.copy(), [], [], [], [], [], []
     for k in range(steps):
         t = k * 0.1
         if isinstance(nmpc, NMPC):
             states.append((t, x.copy(), nmpc.warm_start(t)))
+        before = dict(phases)
         start = time.perf_counter()
         cmd = nmpc.command(t, x)
         times.append(time.perf_counter() - start)
+        split.append({key: phases[key] - before.get(key, 0.0) for key in phases})
         sqp.append(cmd.stats.sqp_iter)
         qp.append(cmd.stats.qp_iter or 0)
         errors.append(np.hypot(*(x[:2] - reference.states(np.array([t]), x)[0, :2])))
         x = step(x, cmd.tau)
     return {"times": times, "sqp": float(np.mean(sqp)), "qp": float(np.mean(qp)),
-            "rmse": float(np.sqrt(np.mean(np.square(errors)))), "states": states}
+            "rmse": float(np.sqrt(np.mean(np.square(errors)))), "states": states,
+            "split": [dict(d, python=w - d["total"]) for d, w in zip(split, times, strict=True)
+                      if d]}
 
 
 def _first_thrust_gap(nmpc: NMPC, tight: NMPC, states: list) -> float:
@@ -102,6 +108,18 @@ def compare(horizons: list[int], steps: int, rounds: int, variants: list[str],
                   f"(x{medians[name] / medians[base]:.2f} of {base}) "
                   f"SQP {r['sqp']:.2f} QP {r['qp']:7.1f} RMSE {r['rmse']:.6f} m "
                   f"|u0 - tight| {gap}", flush=True)
+            split = [d for r in rs for d in r["split"]]
+            if split:
+                _print_phases(split)
+
+
+def _print_phases(split: list[dict]) -> None:
+    """Medians over the steps of each phase (us): the solve's, and the Python around it."""
+    median = {key: statistics.median(d[key] for d in split) * 1e6 for key in split[0]}
+    hand_over = statistics.median(d["qp"] - d["qp_update"] - d["qp_solve"] for d in split) * 1e6
+    print(f"    medians a step (us): QP update {median['qp_update']:.0f}, QP solve "
+          f"{median['qp_solve']:.0f}, QP hand-over {hand_over:.0f}, engine "
+          f"{median['engine']:.0f}, Python around the solve {median['python']:.0f}")
 
 
 def main() -> None:
