@@ -1,5 +1,6 @@
 """The compiled SQP path against the Python one; RTI; the exact Hessian against differences."""
 
+import dataclasses
 import re
 import warnings
 
@@ -246,6 +247,21 @@ def test_feedback_without_prepare_is_an_error():
 def _cost_gradient(dyn, x0, U, params, x_ref, W, R):
     X, A, B = dyn.linearize(x0, U, params)
     return condense(X, A, B, U, x_ref, np.zeros_like(U), W, R)[1]
+
+
+def test_a_model_without_the_stage_hessian_kernel_gets_no_exact_hessian():
+    """Kernels built without second order carry a 0 address: never called, H is NaN."""
+    dyn = FalconVehicle().subsystem_dynamics(FalconVehicle().subsystems[0])
+    k = dyn.kernels()  # not asked for second order
+    assert k.stage_hessian == 0 and dyn.kernels(second_order=True).stage_hessian != 0
+    no_hessian = dataclasses.replace(k, stage_hessian=0)
+    N, rng = 3, np.random.default_rng(0)
+    U, params = rng.uniform(-50, 50, size=(N, 1)), np.zeros((N, 9))
+    X, A, B = dyn.linearize(rng.normal(size=dyn.nx), U, params)
+    H = np.eye(N)
+    kernel.exact_hessian(no_hessian.addresses, k.data, X, A, B, U, params,
+                         np.zeros((N + 1, dyn.nx)), np.array([np.eye(dyn.nx)] * (N + 1)), H)
+    assert np.isnan(H).all()
 
 
 @pytest.mark.parametrize("subsystem", [None, 0, 1, 2])
