@@ -203,7 +203,9 @@ def test_from_an_empty_cache_no_timed_step_compiles(tmp_path):
                "dmpc": {"controller": "dmpc", "parallel": True},
                "mdmpc": {"controller": "mdmpc"}, "rdmpc": {"controller": "rdmpc"},
                "exact": {"controller": "mdmpc", "hessian": "exact"},
-               "sparse": {"controller": "nmpc", "horizon": 20, "formulation": "sparse"}}
+               "sparse": {"controller": "nmpc", "horizon": 20, "formulation": "sparse"},
+               "daqp": {"controller": "nmpc", "backend": "daqp"},
+               "daqp-rti": {"controller": "nmpc", "backend": "daqp", "rti": True}}
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(configs)], env=env,
                          cwd=ROOT, capture_output=True, text=True, check=True)
