@@ -1,4 +1,4 @@
-"""The compiled driver: each SQP solve in one numba call on OSQP's C API.
+"""The compiled drivers: each SQP solve in one numba call on OSQP's or DAQP's C API.
 
 The loop is :mod:`sqpmpc.kernel`'s (``begin; while running: QP; after_qp``); what this
 module adds is the QP: the workspace's QP handed to OSQP in its own form (bounds clamped
@@ -8,6 +8,11 @@ and solved through the C API, its step and duals copied back. The plain driver
 on the same neutral data (:func:`~sqpmpc.qp.osqp_native.neutral_condensed`,
 :meth:`sqpmpc.sparse.SparseStructure.neutral`) and then update the vectors before the
 matrices, so the two see the same sequence of calls and return the same iterates.
+
+On DAQP (the condensed formulation only) the QP goes to ``daqp_quadprog`` as the
+workspace holds it, the dense scaled H and ``G S`` in place, the bounds clamped to
++-DAQP_INF; the working set starts from the last usable QP's multipliers, as the plain
+driver's ``daqp.solve(..., dual_start=)`` starts it (:mod:`sqpmpc.qp.daqp_c`).
 """
 
 from __future__ import annotations
@@ -27,11 +32,14 @@ from .kernel import (
     UNSOLVED,
     after_qp,
     begin,
+    copy_into,
     monotonic,
     rti_prepare,
     rti_shift,
     rti_step,
 )
+from .qp.daqp_c import CDAQP, clamp_bounds, solve_dense, usable_exit
+from .qp.daqp_native import exit_text
 from .qp.osqp_c import (
     CWorkspace,
     c_api,
@@ -149,7 +157,13 @@ def _clamp(out, values):
 @njit(cache=True, nogil=True)
 def _matrices(ws):
     """P and A for OSQP: the condensed ones from H and G S; sparse, A alone (P is fixed)."""
-    if ws.settings[0].sparse:
+    return _formulation_matrices(ws, ws.sparse)
+
+
+@njit(cache=True, nogil=True)
+def _formulation_matrices(ws, sparse):
+    """:func:`_matrices` of the formulation; ``sparse`` None (condensed) prunes the other."""
+    if sparse is not None:
         return ws.Px[:0], ws.A_values
     for k in range(ws.triu_rows.size):
         ws.Px[k] = ws.H[ws.triu_rows[k], ws.triu_cols[k]]
@@ -175,22 +189,24 @@ def _solve(ws, with_matrices):
     if with_matrices:
         Px, Ax = _matrices(ws)
         code, iterations = solve_qp(ws.handle, info, ws.q, ws.osqp_lower, ws.osqp_upper, Px,
-                                    Ax, ws.y_warm, ws.x_warm, ws.osqp_times)
+                                    Ax, ws.y_warm, ws.x_warm, ws.qp_times)
     elif update_vectors(ws.handle, ws.q, ws.osqp_lower, ws.osqp_upper) == 0:
-        code, iterations = warm_solve(ws.handle, info, ws.y_warm, ws.x_warm, ws.osqp_times)
+        code, iterations = warm_solve(ws.handle, info, ws.y_warm, ws.x_warm, ws.qp_times)
     else:
         code, iterations = -1, 0
     for i in range(ws.dz.size):
         ws.dz[i] = ws.osqp_x[ws.input_columns[i]]
-    ws.y[:] = ws.osqp_y[ws.settings[0].n_dyn:]
-    ws.osqp_code[0] = code
+    n_dyn = ws.settings[0].n_dyn
+    for i in range(ws.y.size):
+        ws.y[i] = ws.osqp_y[n_dyn + i]
+    ws.qp_code[0] = code
     return code, iterations
 
 
 @njit(cache=True, nogil=True)
 def sqp_loop(ws):
     """One SQP solve from the workspace's inputs; the outcome in its ``state``."""
-    ws.osqp_times[:] = 0.0
+    ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     begin(ws)
     while ws.state[0].status == RUNNING:
@@ -198,7 +214,7 @@ def sqp_loop(ws):
         code, iterations = _solve(ws, True)
         ws.state[0].qp_seconds += monotonic(clock) - start
         if after_qp(ws, usable_status(code), iterations, True):
-            ws.y_warm[:] = ws.osqp_y
+            copy_into(ws.y_warm, ws.osqp_y)
 
 
 @njit(cache=True, nogil=True)
@@ -213,20 +229,71 @@ def rti_prepare_osqp(ws):
 @njit(cache=True, nogil=True)
 def rti_feedback_osqp(ws):
     """RTI feedback: the prepared QP at the measured state, one full step."""
-    ws.osqp_times[:] = 0.0
+    ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     start = monotonic(clock)
     code, iterations = NO_QP, 0
-    ws.osqp_code[0] = NO_QP
+    ws.qp_code[0] = NO_QP
     if rti_shift(ws):
         code, iterations = _solve(ws, False)
     ws.state[0].qp_seconds = monotonic(clock) - start
     if rti_step(ws, usable_status(code), iterations, True):
-        ws.y_warm[:] = ws.osqp_y
+        copy_into(ws.y_warm, ws.osqp_y)
 
 
-class CompiledSQP:
-    """The compiled driver of one solver: its OSQP C workspace and the compiled calls.
+class _CompiledDriver:
+    """What both compiled drivers share: the packed workspace and the entries of its calls.
+
+    A subclass names its compiled calls (:attr:`LOOP`, :attr:`RTI`) and fills its QP
+    solver's fields of the workspace before :meth:`_load`.
+    """
+
+    LOOP: object  #: the compiled SQP solve
+    RTI: tuple  #: the compiled RTI preparation and feedback
+
+    def _load(self, arrays: WorkspaceArrays, rti: bool) -> None:
+        self.arrays = arrays
+        self.ws = arrays.pack()  #: the packed workspace the compiled calls take
+        self._loop = entry_point(self.LOOP, self.ws)
+        self._rti: tuple | None = None  #: the RTI calls' entries, once loaded
+        if rti:
+            self.rti_entries()
+
+    def rti_entries(self) -> tuple:
+        """The RTI calls compiled for the workspace's type, or loaded from the cache.
+
+        The SQP loop's entry is loaded at construction; these only by a solver built for
+        RTI, or at its first :meth:`prepare`. Nothing runs. :class:`CompileNotice`
+        announces a compilation as it starts.
+        """
+        if self._rti is None:
+            self._rti = tuple(entry_point(f, self.ws) for f in self.RTI)
+        return self._rti
+
+    def repack(self) -> None:
+        """Pack the workspace again, after one of its arrays was replaced."""
+        self.ws = self.arrays.pack()
+
+    def solve(self) -> None:
+        """One SQP solve."""
+        self._loop(self.ws)
+
+    def prepare(self) -> None:
+        """RTI preparation."""
+        self.rti_entries()[0](self.ws)
+
+    def feedback(self) -> None:
+        """RTI feedback."""
+        self.rti_entries()[1](self.ws)
+
+    def backend_seconds(self) -> tuple[float, float]:
+        """The QP solver's own set-up/update and solve seconds in the last solve."""
+        times = self.arrays.qp_times
+        return float(times[0]), float(times[1])
+
+
+class CompiledSQP(_CompiledDriver):
+    """The compiled driver of one solver on OSQP: its C workspace and the compiled calls.
 
     Parameters
     ----------
@@ -236,10 +303,16 @@ class CompiledSQP:
         OSQP's settings.
     structure : SparseStructure, optional
         The sparse formulation's structure; None for the condensed one.
+    rti : bool
+        Whether the RTI calls are compiled (or loaded) here too; else on the first
+        :meth:`prepare`.
     """
 
+    LOOP = sqp_loop
+    RTI = (rti_prepare_osqp, rti_feedback_osqp)
+
     def __init__(self, arrays: WorkspaceArrays, settings: OSQPSettings,
-                 structure: SparseStructure | None) -> None:
+                 structure: SparseStructure | None, rti: bool = False) -> None:
         n, m = arrays.scale.size, arrays.G.shape[0]
         if structure is None:
             P, A, arrays.triu_rows, arrays.triu_cols = neutral_condensed(n, m)
@@ -249,10 +322,8 @@ class CompiledSQP:
             P, A, lower, upper = structure.neutral()
             arrays.input_columns = structure.input_columns
         self.workspace = CWorkspace(P, np.zeros(P.shape[0]), A, lower, upper, settings)
-        self.arrays = arrays
         self.link(arrays, P.nnz, A.nnz)
-        self.ws = arrays.pack()  #: the packed workspace the compiled calls take
-        self._loop, self._prepare, self._feedback = self.warm_up()
+        self._load(arrays, rti)
 
     def link(self, arrays: WorkspaceArrays, nnz_P: int, nnz_A: int) -> None:
         """Point the workspace's OSQP fields at this C solver; its buffers at set-up values."""
@@ -265,39 +336,91 @@ class CompiledSQP:
         arrays.Px, arrays.Ax = np.zeros(nnz_P), np.zeros(nnz_A)
         arrays.y_warm, arrays.x_warm = np.zeros(c.m), np.zeros(c.n)
 
-    def warm_up(self) -> tuple:
-        """The driver's calls compiled for the workspace's type, or loaded from the cache.
-
-        So that no timed step pays for it; nothing runs. :class:`CompileNotice` announces
-        a compilation as it starts.
-        """
-        return tuple(entry_point(f, self.ws) for f in (sqp_loop, rti_prepare_osqp,
-                                                        rti_feedback_osqp))
-
-    def repack(self) -> None:
-        """Pack the workspace again, after one of its arrays was replaced."""
-        self.ws = self.arrays.pack()
-
-    def solve(self) -> None:
-        """One SQP solve (:func:`sqp_loop`)."""
-        self._loop(self.ws)
-
-    def prepare(self) -> None:
-        """RTI preparation (:func:`rti_prepare_osqp`)."""
-        self._prepare(self.ws)
-
-    def feedback(self) -> None:
-        """RTI feedback (:func:`rti_feedback_osqp`)."""
-        self._feedback(self.ws)
-
     def qp_failure(self) -> str:
         """Why the last QP gave no step, in OSQP's words."""
-        code = int(self.arrays.osqp_code[0])
+        code = int(self.arrays.qp_code[0])
         if code == NO_QP:
             return UNSOLVED
         return REFUSED if code == -1 else self.workspace.status_text()
+# -- the QP on DAQP's C API ------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _solve_daqp(ws):
+    """DAQP's solve of the condensed QP, warm-started; step and duals copied back."""
+    clamp_bounds(ws.lower, ws.upper, ws.daqp_lower, ws.daqp_upper)
+    info = (ws.daqp_exitflag, ws.daqp_iter, ws.daqp_setup_time, ws.daqp_solve_time)
+    code, iterations = solve_dense(ws.daqp_handle, info, ws.daqp_sense, ws.y_warm, ws.qp_times)
+    copy_into(ws.dz, ws.daqp_x)
+    copy_into(ws.y, ws.daqp_lam)
+    ws.qp_code[0] = code
+    return code, iterations
 
-    def backend_seconds(self) -> tuple[float, float]:
-        """OSQP's own update and solve seconds in the last solve."""
-        times = self.arrays.osqp_times
-        return float(times[0]), float(times[1])
+
+@njit(cache=True, nogil=True)
+def sqp_loop_daqp(ws):
+    """One SQP solve with each QP on DAQP; the outcome in the workspace's ``state``."""
+    ws.qp_times[:] = 0.0
+    clock = ws.options[0].clock
+    begin(ws)
+    while ws.state[0].status == RUNNING:
+        start = monotonic(clock)
+        code, iterations = _solve_daqp(ws)
+        ws.state[0].qp_seconds += monotonic(clock) - start
+        if after_qp(ws, usable_exit(code), iterations, True):
+            copy_into(ws.y_warm, ws.daqp_lam)
+
+
+@njit(cache=True, nogil=True)
+def rti_prepare_daqp(ws):
+    """RTI preparation; DAQP factors H in the feedback, with the rest of its set-up."""
+    rti_prepare(ws)
+
+
+@njit(cache=True, nogil=True)
+def rti_feedback_daqp(ws):
+    """RTI feedback on DAQP: the prepared QP at the measured state, one full step."""
+    ws.qp_times[:] = 0.0
+    clock = ws.options[0].clock
+    start = monotonic(clock)
+    code, iterations = NO_QP, 0
+    ws.qp_code[0] = NO_QP
+    if rti_shift(ws):
+        code, iterations = _solve_daqp(ws)
+    ws.state[0].qp_seconds = monotonic(clock) - start
+    if rti_step(ws, usable_exit(code), iterations, True):
+        copy_into(ws.y_warm, ws.daqp_lam)
+
+
+class CompiledDAQP(_CompiledDriver):
+    """The compiled driver of one solver on DAQP (condensed QPs): its C problem and calls.
+
+    Parameters
+    ----------
+    arrays : WorkspaceArrays
+        The solver's workspace (condensed); its DAQP fields are filled here.
+    options : dict
+        DAQP's settings by name (:attr:`sqpmpc.qp.daqp_native.DAQPBackend.options`).
+    rti : bool
+        Whether the RTI calls are compiled (or loaded) here too; else on the first
+        :meth:`prepare`.
+    """
+
+    LOOP = sqp_loop_daqp
+    RTI = (rti_prepare_daqp, rti_feedback_daqp)
+
+    def __init__(self, arrays: WorkspaceArrays, options: dict, rti: bool = False) -> None:
+        rows = arrays.lower.size
+        arrays.daqp_lower, arrays.daqp_upper = np.zeros(rows), np.zeros(rows)
+        self.problem = CDAQP(arrays.H, arrays.q, arrays.Gs, arrays.daqp_upper,
+                             arrays.daqp_lower, options)
+        p = self.problem
+        arrays.daqp_handle, arrays.daqp_sense = p.handle, p.sense
+        arrays.daqp_x, arrays.daqp_lam = p.x, p.lam
+        (arrays.daqp_exitflag, arrays.daqp_iter, arrays.daqp_setup_time,
+         arrays.daqp_solve_time) = p.info
+        arrays.y_warm = np.zeros(rows)
+        self._load(arrays, rti)
+
+    def qp_failure(self) -> str:
+        """Why the last QP gave no step, in DAQP's terms."""
+        code = int(self.arrays.qp_code[0])
+        return UNSOLVED if code == NO_QP else exit_text(code)

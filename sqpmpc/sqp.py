@@ -5,8 +5,8 @@ paper writes them. The Gauss-Newton Hessian ``2 (S^T W S + R)`` is positive
 semidefinite (definite, since R is), so every QP is convex.
 
 The loop and its decisions are :mod:`sqpmpc.kernel`'s, run by one of two drivers: the
-compiled one on OSQP's C API (:mod:`sqpmpc.compiled`) or the plain one on any backend
-(:mod:`sqpmpc.plain`). Both read and write one workspace (:mod:`sqpmpc.workspace`).
+compiled one on OSQP's or DAQP's C API (:mod:`sqpmpc.compiled`) or the plain one on any
+backend (:mod:`sqpmpc.plain`). Both read and write one workspace (:mod:`sqpmpc.workspace`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from . import kernel
 from .callbacks import PythonKernels
 from .ccall import monotonic_clock
 from .clock import Clock
-from .compiled import CompiledSQP, c_api_reason, compiled_unavailable
+from .compiled import CompiledDAQP, CompiledSQP, c_api_reason, compiled_unavailable
 from .dynamics import CompiledDynamics, CompiledKernels
 from .errors import DimensionError, InvalidParameterError, unknown_name
 from .flops import sqp_flops
@@ -30,7 +30,7 @@ from .iteration_qp import DEFAULT_FORMULATION, choose_formulation, make_iteratio
 from .kernel import SQPStatus
 from .ocp import OCP
 from .plain import PlainSQP
-from .qp import OSQPBackend, QPBackend, make_backend
+from .qp import DAQPBackend, OSQPBackend, QPBackend, daqp_c, make_backend
 from .sparse import SparseStructure
 from .validation import positive_float, positive_int
 from .workspace import OPTIONS, SETTINGS, STATE, Outcome, WorkspaceArrays
@@ -43,7 +43,8 @@ SCALE_LIMIT = 1e8
 #: Hessians of the QPs: Gauss-Newton, or the exact Lagrangian Hessian made positive
 #: definite (``exact`` is ``exact-mirror``, chosen by measurement: docs/engine.md).
 HESSIANS = ("gauss-newton", "exact", "exact-mirror", "exact-project")
-_HESSIAN_CODES = {"gauss-newton": kernel.GAUSS_NEWTON, "exact": kernel.EXACT_MIRROR,
+#: Each Hessian as the workspace's ``exact`` field: None prunes the exact Hessian's code.
+_HESSIAN_CODES = {"gauss-newton": None, "exact": kernel.EXACT_MIRROR,
                   "exact-mirror": kernel.EXACT_MIRROR, "exact-project": kernel.EXACT_PROJECT}
 #: ``compiled`` choices: ``auto`` takes the compiled path where it can run.
 COMPILED = ("auto", True, False)
@@ -205,14 +206,20 @@ class SQPSolver:
         ``gauss-newton`` or ``exact`` (see :data:`HESSIANS`); exact needs the condensed
         formulation and a model with second-order kernels.
     compiled : {"auto", True, False}
-        Run each SQP solve in compiled code on OSQP's C API (:mod:`sqpmpc.compiled`).
-        ``auto`` does so on native OSQP with a model that offers C kernels, and warns once
-        if the installed osqp has no usable C API; ``False`` keeps the plain driver.
+        Run each SQP solve in compiled code on OSQP's or DAQP's C API
+        (:mod:`sqpmpc.compiled`). ``auto`` does so on native OSQP, or native DAQP on the
+        condensed formulation, with a model that offers C kernels, and warns once if the
+        installed solver has no usable C API; ``False`` keeps the plain driver.
+    rti : bool
+        Load the real-time iteration's compiled calls at construction too (a solver
+        built without it loads them at its first :meth:`prepare`, compiling them there if
+        no cache has them): ``NMPC(rti=True)`` passes it.
     """
 
     def __init__(self, ocp: OCP, backend: str | QPBackend = "osqp",
                  settings: SQPSettings | None = None, formulation: str = DEFAULT_FORMULATION,
-                 hessian: str = "gauss-newton", compiled: bool | str = "auto") -> None:
+                 hessian: str = "gauss-newton", compiled: bool | str = "auto",
+                 rti: bool = False) -> None:
         self.ocp = ocp
         self.backend = make_backend(backend)
         self.settings = settings or SQPSettings()
@@ -221,6 +228,7 @@ class SQPSolver:
         if compiled not in COMPILED:
             raise InvalidParameterError(f"compiled must be 'auto', True or False, got {compiled!r}")
         self.hessian = hessian
+        self.rti = bool(rti)  #: whether the RTI calls were loaded at construction
         self.scale = _input_scale(ocp)  #: each input's scale: its half bound range
         self.formulation = choose_formulation(formulation, ocp.horizon, ocp.nu, self.backend,
                                               hessian)
@@ -247,7 +255,7 @@ class SQPSolver:
     def _model_kernels(self, hessian: str) -> CompiledKernels:
         dyn = self.ocp.dynamics
         if isinstance(dyn, CompiledDynamics):
-            kernels = dyn.kernels()
+            kernels = dyn.kernels(second_order=hessian != "gauss-newton")
         else:
             assert self._callbacks is not None
             kernels = self._callbacks.kernels
@@ -260,15 +268,18 @@ class SQPSolver:
     def _compiled_path(self, compiled) -> bool:
         if compiled is False:
             return False
-        installed = ""  # why the installed osqp's C API cannot be used: warned once
-        if not isinstance(self.backend, OSQPBackend):
-            reason = f"backend {self.backend.name!r} is not native OSQP"
-        elif type(self.backend).solve is not OSQPBackend.solve:
-            reason = f"{type(self.backend).__name__} overrides OSQPBackend.solve"
+        installed = ""  # why the installed solver's C API cannot be used: warned once
+        native = self._native_class()
+        if native is None:
+            reason = (f"backend {self.backend.name!r} is not native OSQP, nor native DAQP on "
+                      "the condensed formulation")
+        elif type(self.backend).solve is not native.solve:
+            reason = f"{type(self.backend).__name__} overrides {native.__name__}.solve"
         elif self._callbacks is not None:
             reason = "the model offers no C kernels (sqpmpc.dynamics.CompiledDynamics)"
         else:
-            reason = installed = c_api_reason()
+            reason = installed = (c_api_reason() if native is OSQPBackend
+                                  else daqp_c.c_api()[1])
         if reason:
             if compiled is True:
                 raise InvalidParameterError(f"compiled=True cannot run: {reason}")
@@ -277,20 +288,29 @@ class SQPSolver:
             return False
         return True
 
-    def _new_driver(self) -> CompiledSQP | PlainSQP:
+    def _native_class(self) -> type[OSQPBackend] | type[DAQPBackend] | None:
+        """The native backend class whose C API the compiled path would call, if any."""
+        if isinstance(self.backend, OSQPBackend):
+            return OSQPBackend
+        if isinstance(self.backend, DAQPBackend) and self.formulation == "condensed":
+            return DAQPBackend
+        return None
+
+    def _new_driver(self) -> CompiledSQP | CompiledDAQP | PlainSQP:
         """The driver of the chosen path, on the workspace's arrays."""
+        if self._compiled and isinstance(self.backend, DAQPBackend):
+            return CompiledDAQP(self._arrays, self.backend.options, self.rti)
         if self._compiled:
             assert isinstance(self.backend, OSQPBackend)
-            return CompiledSQP(self._arrays, self.backend.settings, self._structure)
+            return CompiledSQP(self._arrays, self.backend.settings, self._structure, self.rti)
         qp = make_iteration_qp(self.formulation, self.backend, self._structure)
-        return PlainSQP(qp, self._arrays, self._callbacks)
+        return PlainSQP(qp, self._arrays, self._callbacks, self.rti)
 
     def _settings(self) -> np.ndarray:
         s, st = self.settings, self._structure
         floor = 2.0 * float(np.linalg.eigvalsh(self.ocp.R).min()) * float(self.scale.min()) ** 2
         record = np.zeros(1, SETTINGS)
         record[0] = (s.kkt_tol, s.step_tol, s.armijo, s.backtrack, s.min_alpha, floor,
-                     _HESSIAN_CODES[self.hessian], st is not None,
                      0 if st is None else st.N * st.nx)
         return record
 
@@ -306,6 +326,7 @@ class SQPSolver:
             rows, n_var, H, A_values = st.n_rows, st.n, f((0, 0)), f(st.to_csc.size)
             sensitivity, to_csc = f((nx, nx)), st.to_csc
         return WorkspaceArrays(
+            sparse=None if st is None else True, exact=_HESSIAN_CODES[self.hessian],
             model=k.addresses, model_data=np.ascontiguousarray(k.data, dtype=np.float64),
             W=np.ascontiguousarray(ocp.stage_weights, dtype=np.float64),
             R=np.ascontiguousarray(ocp.R, dtype=np.float64), scale=self.scale,
