@@ -1,4 +1,4 @@
-"""The controllers' QPs on each compiled QP solver, side by side in one run (issue 31).
+"""The controllers' QPs on each compiled QP solver, side by side in one run.
 
 Closed-loop NMPC (or mDMPC, whose subproblems are condensed) on Case I, 300 steps by
 default, for each horizon and each variant (:data:`VARIANTS`: OSQP on the condensed and
