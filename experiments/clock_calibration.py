@@ -1,12 +1,12 @@
 """Fit the cost clock's constants (:class:`sqpmpc.clock.CostModel`) to this machine.
 
 ``python -m experiments.clock_calibration`` runs NMPC and mDMPC closed loops on Case I at
-several horizons on the wall clock, and fits, by nonnegative least squares over every
-solve, ``solve time = solve_s + n (sqp_iteration_s i_sqp + qp_iteration_s i_qp)`` with
-n = N nu the decision variables, and ``step_s`` as the median of each distributed step's
-time beyond its solves. It prints the fitted model and how well it predicts the median
-step. Pass the result to ``CostClock(CostModel(...))`` to charge this machine's times;
-the default model holds the values fitted on this project's machine (docs/distributed.md).
+several horizons on the wall clock, and fits, by nonnegative least squares on each loop's
+medians in relative error, ``solve time = solve_s + n (sqp_iteration_s i_sqp +
+qp_iteration_s i_qp)`` with n = N nu the decision variables, and ``step_s`` as the median
+of each distributed step's time beyond its solves. It prints the fitted model and how
+well it predicts each loop's median step. Pass the result to
+``CostClock(CostModel(...))`` to charge this machine's times.
 """
 
 from __future__ import annotations
@@ -49,26 +49,28 @@ def calibrate(loops=LOOPS, steps: int = STEPS) -> tuple[CostModel, dict]:
     weighted by 1 / the measured median, so that the fit is in relative error and the
     slow long-horizon loops do not outweigh the short ones.
     """
-    rows, targets, overhead = [], [], []
-    per_loop: dict[str, list] = {}
+    rows: list[list[float]] = []
+    targets: list[float] = []
+    overhead: list[float] = []
+    per_loop: dict[str, np.ndarray] = {}
     for controller, horizons in loops:
         k = 1 if controller == "nmpc" else 3
         for N in horizons:
             s, o = _solves(controller, N, steps)
             overhead += o if controller != "nmpc" else []
-            d = np.array(s, dtype=np.float64).reshape(-1, k, 4)  # steps x solves x (n, i, q, s)
-            n, sqp, qp, seconds = (d[..., c] for c in range(4))
+            solves = np.array(s, dtype=np.float64).reshape(-1, k, 4)  # steps x solves x 4
+            n, sqp, qp, seconds = (solves[..., c] for c in range(4))
             rows.append([k, float(np.median((n * sqp).sum(1))), float(np.median((n * qp).sum(1)))])
             targets.append(float(np.median(seconds.sum(1))))
-            per_loop[f"{controller} N={N}"] = d
+            per_loop[f"{controller} N={N}"] = solves
     design, target = np.array(rows), np.array(targets)
     (solve_s, sqp_s, qp_s), _ = nnls(design / target[:, None], np.ones_like(target))
     model = CostModel(step_s=float(np.median(overhead)), solve_s=float(solve_s),
                       sqp_iteration_s=float(sqp_s), qp_iteration_s=float(qp_s))
     check = {}
-    for (name, d), measured in zip(per_loop.items(), target, strict=True):
+    for (name, loop), measured in zip(per_loop.items(), target, strict=True):
         modelled = [sum(model.solve_cost(int(a), int(b), int(c)) for a, b, c, _ in step)
-                    for step in d]
+                    for step in loop]
         check[name] = (1e3 * measured, 1e3 * float(np.median(modelled)))
     return model, check
 
