@@ -86,7 +86,7 @@ def states():
     """
     ocp, _, x_ref = falcon_instance()
     solver = SQPSolver(ocp, hessian="exact")
-    floor = float(solver._loop_settings[kernel.EIGEN_FLOOR])
+    floor = float(solver._arrays.settings[0]["eigen_floor"])
 
     def smallest(t):
         return np.linalg.eigvalsh(_scaled_exact_hessian(solver, x_ref[0] + t * DIRECTION,
@@ -121,9 +121,9 @@ def _qp_hessian(hessian: str, compiled: bool, x0, x_ref) -> tuple[np.ndarray, SQ
     solver.solve(x0, x_ref, U0=U0, max_iter=1)
     if not compiled:
         return backend.hessians[0], solver
-    path = solver._compiled  # one QP, so the workspace's P is that QP's upper triangle
+    arrays = solver._arrays  # one QP, so the workspace's Px is that QP's upper triangle
     P = np.zeros((20, 20))
-    P[path._triu_rows, path._triu_cols] = path._Px
+    P[arrays.triu_rows, arrays.triu_cols] = arrays.Px
     return P + np.triu(P, 1).T, solver
 
 
