@@ -4,7 +4,8 @@
 so that its stage i is the force planned for t_k + i delta. With delayed neighbours (Figs
 11-12) subsystem j keeps its own column of that, and takes the others from the plan one
 step older, shifted twice to the same alignment: ``shift(shift(tau*_{k-2}))``. Before any
-plan there is the centralized solution of step 1, tau_0, already aligned for t_0.
+plan there is the centralized solution of step 1, tau_0, already aligned for t_0: at the
+first step every subsystem sees it as it is (it used to see it shifted, a stage ahead).
 """
 
 import numpy as np
@@ -28,7 +29,7 @@ def _recorded_run(delayed: bool):
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     ctrl = DMPC(vehicle, reference, horizon=5, law=Backstepping(reference),
-                delayed_neighbours=delayed)
+                neighbour_delay=int(delayed))
     seen, initial = [], []
     solve, initialize = ctrl._solve, ctrl._initialize
 
@@ -59,7 +60,7 @@ def test_each_subsystem_sees_the_plans_aligned_to_its_own_step(delayed):
     # (16), or the neighbours' plan one step older: both aligned for t_k, stage for stage
     current = [tau_0] + [_shifted(plans[k - 1], 1) for k in range(1, STEPS)]
     older = [tau_0, _shifted(tau_0, 1)] + [_shifted(plans[k - 2], 2) for k in range(2, STEPS)]
-    for k in range(1, STEPS):  # from the second step: the first has no older plan
+    for k in range(STEPS):
         assert sorted(seen[k]) == [0, 1, 2]  # surge, sway and yaw each solved once
         for j, tau_hat in seen[k].items():
             expected = (older[k] if delayed else current[k]).copy()

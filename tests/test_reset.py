@@ -92,7 +92,7 @@ VARIANTS = {
     "nmpc-exact": lambda v, r, law: NMPC(v, r, horizon=5, law=law, hessian="exact"),
     "nmpc-clarabel": lambda v, r, law: NMPC(v, r, horizon=5, law=law, backend="clarabel"),
     "dmpc": lambda v, r, law: DMPC(v, r, horizon=5, law=law),
-    "dmpc-delayed": lambda v, r, law: DMPC(v, r, horizon=5, law=law, delayed_neighbours=True),
+    "dmpc-delayed": lambda v, r, law: DMPC(v, r, horizon=5, law=law, neighbour_delay=1),
     "dmpc-parallel": lambda v, r, law: DMPC(v, r, horizon=5, law=law, parallel=True),
     "mdmpc": lambda v, r, law: MDMPC(v, r, horizon=5, law=law),
     "mdmpc-paper": lambda v, r, law: MDMPC(v, r, horizon=5, law=law, contraction="paper"),

@@ -55,10 +55,19 @@ class AssumedThrusts:
     """The assumed generalized thrusts of (16), carried from one step to the next."""
 
     current: np.ndarray  #: tau_hat, (N, n_force): the shifted last solution
-    previous: np.ndarray  #: the step before's, read by neighbours one step late (Figs 11-12)
+    #: the step before's, read by neighbours one step late (Figs 11-12); None at a run's
+    #: first step, whose one plan (step 1's centralized solution) is ``current``
+    previous: np.ndarray | None = None
     #: the assumed thrusts of the steps before ``previous``, newest first: what neighbours
     #: more than one step late read (``DMPC(neighbour_delay=K)`` keeps K - 1 of them)
     earlier: tuple[np.ndarray, ...] = ()
+
+    @property
+    def held(self) -> tuple[np.ndarray, ...]:
+        """``current``, ``previous`` and ``earlier``, newest first: one per step of the run."""
+        if self.previous is None:
+            return (self.current,)
+        return (self.current, self.previous, *self.earlier)
 
     def fit(self, horizon: int) -> AssumedThrusts:
         """Truncated or extended (repeating the last stage) to N stages."""
@@ -66,20 +75,21 @@ class AssumedThrusts:
             if tau.shape[0] >= horizon:
                 return tau[:horizon].copy()
             return np.vstack([tau, np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)])
-        return AssumedThrusts(fitted(self.current), fitted(self.previous),
+        return AssumedThrusts(fitted(self.current),
+                              None if self.previous is None else fitted(self.previous),
                               tuple(fitted(tau) for tau in self.earlier))
 
     def then(self, current: np.ndarray, delay: int) -> AssumedThrusts:
         """The next step's: ``current``, with this step's pushed back; ``delay`` steps kept."""
-        return AssumedThrusts(current, self.current,
-                              (self.previous, *self.earlier)[:max(delay - 1, 0)])
+        return AssumedThrusts(current, self.current, self.held[1:max(delay, 1)])
 
     def late_by(self, delay: int) -> np.ndarray:
         """The assumed thrusts of ``delay`` steps before, shifted by (16) to this step.
 
-        A run younger than ``delay`` steps gives its oldest, shifted by its age.
+        A run younger than ``delay`` steps gives its oldest, shifted by its age: at the
+        first step, step 1's centralized solution as it is.
         """
-        held = (self.current, self.previous, *self.earlier)
+        held = self.held
         age = min(delay, len(held) - 1)
         tau = held[age]
         for _ in range(age):
@@ -271,7 +281,7 @@ class _Distributed(ABC):
         except BackendError:  # the assumed thrusts then start from B+ tau_d
             thrusts = nmpc.initial_guess(t)
         tau = self.vehicle.generalize(thrusts)
-        return AssumedThrusts(tau, tau.copy())
+        return AssumedThrusts(tau)
 
     def solve_subproblem(self, prob: _Subproblem, x: np.ndarray, x_ref: np.ndarray,
                          tau_hat: np.ndarray) -> np.ndarray | None:
@@ -393,7 +403,7 @@ class _Distributed(ABC):
         thrusts = self.vehicle.allocate(tau[0])
         if not self.safe.valid(thrusts):
             return None
-        held = () if self.assumed is None else (self.assumed.previous, *self.assumed.earlier)
+        held = () if self.assumed is None else self.assumed.held[1:]
         self.assumed = AssumedThrusts(shift(tau), tau, held[:max(self.neighbour_delay - 1, 0)])
         return thrusts
 
