@@ -14,8 +14,8 @@ import numpy as np
 from ..errors import BackendError
 from .base import QPSolution, QPStatus
 
-#: DAQP's exit flags (https://darnstrom.github.io/daqp/parameters): 1 optimal, 2 soft
-#: optimal; -1 primal infeasible, -3 cycling, -4 unbounded, -5 iteration limit, ...
+#: DAQP's exit flags (``EXIT_*`` in its constants.h): 1 optimal, 2 soft optimal;
+#: -1 primal infeasible, -2 cycling, -3 unbounded, -4 iteration limit, -5 non-convex, ...
 _OPTIMAL = (1, 2)
 _INFEASIBLE = (-1,)
 
