@@ -99,7 +99,8 @@ def test_each_driver_accepts_the_first_step_length_that_meets_armijo(s, seed, sc
     d *= 2.0**scale
     slope = float(grad @ d.ravel())
     expected = _expected(U, d, J, slope, feasible, s)
-    event("refused" if expected is None else f"alpha = b^{round(np.log(expected[0]) / np.log(s.backtrack))}")
+    cuts = None if expected is None else round(np.log(expected[0]) / np.log(s.backtrack))
+    event("refused" if expected is None else f"alpha = b^{cuts}")
     for found in _both(s, U, d, J, slope, feasible):
         if expected is None:
             assert found is None  # every step length of the sequence fails Armijo

@@ -128,8 +128,11 @@ def test_a_second_simulate_with_the_same_controller_gives_the_first_runs_rows(se
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_reset_rti_controller_prepares_anew_even_at_the_time_it_last_prepared_for(
         setting, compiled):
-    """A step at 0.1 s leaves the QP of 0.2 s prepared; after reset() a step at 0.2 s is
-    a fresh controller's first step there, not a feedback on that preparation."""
+    """After reset(), a step at the time the last preparation was for is a fresh one's.
+
+    A step at 0.1 s leaves the QP of 0.2 s prepared; after reset() a step at 0.2 s is a
+    fresh controller's first step there, not a feedback on that preparation.
+    """
     vehicle, reference, law = setting
     ctrl = NMPC(vehicle, reference, horizon=5, law=law, rti=True, compiled=compiled)
     ctrl.command(0.1, X0)

@@ -81,8 +81,11 @@ def test_the_bluerov2s_parameters_are_its_documents():
 
 
 def _documented_b() -> np.ndarray:
-    """B of the four T200s, from the geometry the docstring gives: at (+-0.156, +-0.111) m,
-    pushing at +-45 degrees, each column [cos a, sin a, x sin a - y cos a]."""
+    """B of the four T200s, from the geometry the module's docstring gives.
+
+    At (+-0.156, +-0.111) m, pushing at +-45 degrees: each column is
+    [cos a, sin a, x sin a - y cos a].
+    """
     columns = []
     for (x, y), a in zip([(0.156, 0.111), (0.156, -0.111), (-0.156, 0.111), (-0.156, -0.111)],
                          np.deg2rad([-45.0, 45.0, -135.0, 135.0]), strict=True):
