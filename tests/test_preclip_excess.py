@@ -18,6 +18,7 @@ from models.falcon import B_PINV, FALCON, Backstepping, FalconReference, FalconV
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import DMPC, NMPC, StepStats
 from sqpmpc.controllers.base import PRECLIP_TOL, SafeCommand
+from sqpmpc.controllers.status import OK, Fallback, fallback
 
 VEHICLE = FalconVehicle()
 LIMIT, FORCE_LIMIT = VEHICLE.thrust_limit, VEHICLE.force_limit  # 500 N, 318 N
@@ -39,7 +40,7 @@ def _excess(values, limit):
 def test_the_excess_is_the_largest_of_the_applied_the_refused_and_the_forces(
         thrusts, computed, forces, fell_back, clipping_is_fallback):
     safe = SafeCommand(VEHICLE, None)
-    status = "fallback:qp_failed" if fell_back else "ok"
+    status = fallback(Fallback.QP_FAILED) if fell_back else OK
     cmd = safe.command(thrusts, StepStats(status=status, solve_ms=1.0), forces, FORCE_LIMIT,
                        computed, clipping_is_fallback)
     candidates = [0.0, _excess(thrusts, LIMIT)]
@@ -53,13 +54,14 @@ def test_the_excess_is_the_largest_of_the_applied_the_refused_and_the_forces(
     # a fallback keeps its own reason; an exceeded limit marks any other step, unless
     # clipping is the design (the backstepping law)
     clipped = max(candidates) > PRECLIP_TOL and clipping_is_fallback and not fell_back
-    assert str(cmd.stats.status) == ("fallback:clipped" if clipped else status)
+    assert cmd.stats.status == (fallback(Fallback.CLIPPED) if clipped else status)
 
 
 def test_a_refused_computed_command_that_is_not_finite_adds_no_excess():
     """NaN thrusts are a failed solve, not a large one: the applied command's excess."""
     safe = SafeCommand(VEHICLE, None)
-    cmd = safe.command(np.array([520.0, 0, 0, 0]), StepStats(status="fallback:x", solve_ms=0.0),
+    cmd = safe.command(np.array([520.0, 0, 0, 0]), StepStats(status=fallback(Fallback.QP_FAILED),
+                                                               solve_ms=0.0),
                        computed=np.array([np.nan, 9e9, 0, 0]))
     assert cmd.stats.preclip_excess == pytest.approx(20.0)
 
