@@ -1,4 +1,4 @@
-"""The line search, both drivers: the first step length of the sequence that meets Armijo.
+"""The line search, on both drivers: the first step length of the sequence that meets Armijo.
 
 ``alpha`` runs through 1, b, b^2, ... while it is at least ``min_alpha``; the point
 ``clip(U + alpha d)`` is accepted as soon as its cost is finite and
@@ -56,19 +56,32 @@ def _expected(U, d, J, slope, feasible, s: SQPSettings):
     return None
 
 
+@functools.cache
+def _solver(compiled: bool) -> SQPSolver:
+    return SQPSolver(_problem()[0], settings=SQPSettings(warn=False), compiled=compiled)
+
+
 def _both(s: SQPSettings, U, d, J, slope, feasible):
-    """``(alpha, U, J)`` or None from the Python driver's search and the kernel's."""
+    """``(alpha, U, J)`` or None from the line search on each driver's workspace.
+
+    Both drivers call one ``kernel._line_search``; it is run here on the plain driver's
+    workspace and on the compiled one's, at U with the settings ``s``.
+    """
     OCP, X0, X_REF = _problem()
-    solver = SQPSolver(OCP, settings=s, compiled=False)
-    data = solver._data(X0, X_REF, None, None, None, None, U, check=True)
-    alpha, U_p, _, J_p = solver._line_search(data, data.U, d, J, slope, feasible)
-    python = None if U_p is None else (alpha, U_p, J_p)
-    k = solver._kernels
-    settings_vector = solver._loop_settings
-    accepted, alpha, U_k, _, J_k = kernel._line_search(
-        k.addresses, k.data, X0, data.U.copy(), d, PARAMS, X_REF, U_REF, OCP.stage_weights,
-        OCP.R, OCP.lb, OCP.ub, J, slope, feasible, settings_vector)
-    return python, ((alpha, U_k, J_k) if accepted else None)
+    found = []
+    for compiled in (False, True):
+        solver = _solver(compiled)
+        record = solver._arrays.settings[0]
+        record["armijo"], record["backtrack"], record["min_alpha"] = (s.armijo, s.backtrack,
+                                                                      s.min_alpha)
+        solver.prepare(X0, X_REF, U0=U)  # the workspace at U: its cost and linearization
+        state = solver._arrays.state[0]
+        assert state["J"] == pytest.approx(J, rel=1e-12)
+        state["J"], state["feasible"], state["slope"] = J, feasible, slope
+        accepted, J_k = kernel.line_search_entry(solver._driver.ws, d)
+        found.append((float(state["alpha"]), solver._arrays.U_try.copy(), J_k)
+                     if accepted else None)
+    return tuple(found)
 
 
 SETTINGS = st.builds(
