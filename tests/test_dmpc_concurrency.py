@@ -25,8 +25,8 @@ STUCK = 120.0  # s
 class Choreography:
     """Hooks on a controller's subproblem solves that order who finishes when.
 
-    The caller's first subproblem waits until the worker has taken one, so both sides
-    solve. Then ``late`` ("worker", "caller" or None) holds its subproblems until the
+    Each side's first subproblem waits until the other side has taken one, so both sides
+    solve whichever thread starts first. Then ``late`` ("worker", "caller" or None) holds its subproblems until the
     other side has finished all of its own. :meth:`step` starts the count for a step.
     """
 
@@ -41,7 +41,7 @@ class Choreography:
     def step(self, late: str | None, fault: BaseException | None = None) -> None:
         """The next step: ``late`` held back; ``fault`` raised by the worker's first solve."""
         self.late, self.fault = late, fault
-        self.worker_started = threading.Event()
+        self.worker_started, self.caller_started = threading.Event(), threading.Event()
         self.taken = {"caller": 0, "worker": 0}
         self.done = {"caller": 0, "worker": 0}
         self.order: list[tuple[str, str]] = []  #: (subsystem, side) in finishing order
@@ -60,7 +60,9 @@ class Choreography:
                 fault, self.fault = self.fault, None
                 if fault is not None:  # once: the worker's first subproblem
                     raise fault
+                assert self.caller_started.wait(STUCK), "the caller never took a subproblem"
             else:
+                self.caller_started.set()
                 assert self.worker_started.wait(STUCK), "the worker never took a subproblem"
             if side == self.late:
                 with self.lock:  # until the other side has solved every one it took
