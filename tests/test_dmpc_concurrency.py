@@ -16,6 +16,7 @@ from experiments.results import is_timing
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import DMPC
+from sqpmpc.controllers.status import Fallback, fallback
 from sqpmpc.errors import BackendError
 
 #: A guard against a hook that would wait forever (a failure, not a measurement).
@@ -26,8 +27,9 @@ class Choreography:
     """Hooks on a controller's subproblem solves that order who finishes when.
 
     Each side's first subproblem waits until the other side has taken one, so both sides
-    solve whichever thread starts first. Then ``late`` ("worker", "caller" or None) holds its subproblems until the
-    other side has finished all of its own. :meth:`step` starts the count for a step.
+    solve whichever thread starts first. Then ``late`` ("worker", "caller" or None) holds
+    its subproblems until the other side has finished all of its own. :meth:`step` starts
+    the count for a step.
     """
 
     def __init__(self, ctrl: DMPC, n_jobs: int = 3) -> None:
@@ -145,8 +147,8 @@ def test_a_worker_subproblems_backend_error_is_that_subproblems_failure_as_in_se
         hooks = Choreography(ctrl)
         hooks.step(None, BackendError("injected"))
         cmd = ctrl.command(0.1, x)
-        failed = [s.name for s in cmd.stats.subproblems if s.sqp_status == "backend_error"]
-        assert str(cmd.stats.status) == "fallback:backend_error" and len(failed) == 1
+        failed = [s.name for s in cmd.stats.subproblems if s.sqp_status is Fallback.BACKEND_ERROR]
+        assert cmd.stats.status == fallback(Fallback.BACKEND_ERROR) and len(failed) == 1
     sequential = DMPC(vehicle, reference, horizon=5, law=law)
     sequential.command(0.0, x)
     prob = next(p for p in sequential.problems(5) if p.sub.name == failed[0])

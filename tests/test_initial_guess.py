@@ -11,16 +11,21 @@ from sqpmpc import SQPSettings, SQPSolver, kernel
 from .problems import falcon_instance
 
 entries = st.floats(-2e3, 2e3) | st.sampled_from([np.nan, np.inf, -np.inf])
+SOLVER = SQPSolver(falcon_instance()[0], settings=SQPSettings(warn=False), compiled=False)
 
 
 @settings(max_examples=80, deadline=None)
-@given(U0=arrays(np.float64, (3, 2), elements=entries),
-       lb=arrays(np.float64, (3, 2), elements=st.floats(-1e3, 0.0)),
-       width=arrays(np.float64, (3, 2), elements=st.floats(0.0, 1e3)))
+@given(U0=arrays(np.float64, (5, 4), elements=entries),
+       lb=arrays(np.float64, (5, 4), elements=st.floats(-500.0, 0.0)),
+       width=arrays(np.float64, (5, 4), elements=st.floats(0.0, 500.0)))
 def test_each_entry_is_its_value_or_zero_if_not_finite_clipped_into_its_bounds(U0, lb, width):
+    """The guess a solve starts from (``kernel.begin``), within a solve's own bounds."""
     ub = lb + width
     before = U0.copy()
-    U = kernel.initial_guess(U0, lb, ub)
+    _, x0, x_ref = falcon_instance()
+    SOLVER._load(x0, x_ref, None, None, None, None, U0, False, (lb, ub))
+    kernel.begin_entry(SOLVER._driver.ws)
+    U = SOLVER._arrays.U
     for u0, u, lo, hi in zip(U0.ravel(), U.ravel(), lb.ravel(), ub.ravel(), strict=True):
         assert u == min(max(u0 if np.isfinite(u0) else 0.0, lo), hi)
     np.testing.assert_array_equal(U0, before)  # the caller's guess is not touched

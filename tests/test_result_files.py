@@ -10,6 +10,7 @@ from experiments.results import converged, is_timing, write_result
 from models.falcon import FALCON, FalconReference, FalconVehicle
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers.base import Command, StepStats
+from sqpmpc.controllers.status import OK
 from sqpmpc.simulation import simulate
 
 
@@ -20,7 +21,7 @@ class _Zero:
         pass
 
     def command(self, t, x):
-        return Command(np.zeros(3), np.zeros(4), StepStats(status="ok", solve_ms=0.0))
+        return Command(np.zeros(3), np.zeros(4), StepStats(status=OK, solve_ms=0.0))
 
 
 def _result(steps=5):

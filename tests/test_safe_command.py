@@ -1,12 +1,14 @@
 """The safe command's pieces: validity, the clip, the shift of (16), fallback statuses."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from models.falcon import FalconVehicle
-from sqpmpc.controllers.base import SafeCommand, fallback, shift
+from sqpmpc.controllers.base import SafeCommand, shift
+from sqpmpc.controllers.status import OK, RELAXED, Fallback, StepStatus, fallback
 
 SAFE = SafeCommand(FalconVehicle(), None)  # the Falcon's 500 N a thruster
 values = st.floats(-1e4, 1e4) | st.sampled_from([500.0, -500.0, 500.0 * (1 + 5e-10),
@@ -42,6 +44,15 @@ def test_the_shift_of_16_drops_the_first_stage_and_repeats_the_last(U):
     assert out.shape == U.shape and out is not U
 
 
-def test_a_fallback_status_names_its_reason():
-    assert fallback("deadline") == "fallback:deadline"
-    assert fallback("") == "fallback:"
+@pytest.mark.parametrize("reason", list(Fallback))
+def test_a_fallback_status_names_its_reason_and_reads_back_from_its_text(reason):
+    status = fallback(reason)
+    assert str(status) == f"fallback:{reason.value}"
+    assert status.fell_back and status.reason is reason
+    assert StepStatus.parse(str(status)) == status
+
+
+def test_ok_and_relaxed_are_no_fallback_and_read_back_from_their_text():
+    for status, text in ((OK, "ok"), (RELAXED, "relaxed")):
+        assert str(status) == text and not status.fell_back and status.reason is None
+        assert StepStatus.parse(text) == status
