@@ -13,8 +13,7 @@ import pytest
 from sqpmpc import SQPSettings, SQPSolver, SQPStatus
 from sqpmpc.condensing import cost
 from sqpmpc.qp import ClarabelBackend, DAQPBackend, OSQPBackend, OSQPSettings, QPStatus
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 CAP = 2
 

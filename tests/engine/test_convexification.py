@@ -16,8 +16,7 @@ from scipy.optimize import brentq
 from sqpmpc import SQPSettings, SQPSolver, kernel
 from sqpmpc.condensing import condense
 from sqpmpc.qp import OSQPBackend
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 MODES = {"exact-mirror": kernel.EXACT_MIRROR, "exact-project": kernel.EXACT_PROJECT}
 #: where the smallest eigenvalue lies, as a fraction of the floor: (low, high)

@@ -11,8 +11,7 @@ import osqp
 from sqpmpc import SQPSettings, SQPSolver
 from sqpmpc.qp import OSQPBackend, QPSolution, QPStatus
 from sqpmpc.qp.osqp_native import osqp_solution
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 
 def _workspace(formulation: str, backend):

@@ -5,8 +5,7 @@ import pytest
 
 from models.falcon import FalconVehicle
 from sqpmpc import OCP, SQPSettings, SQPSolver, SQPStatus
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 
 def _row_ocp(formulation_horizon=5):

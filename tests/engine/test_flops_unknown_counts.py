@@ -16,8 +16,7 @@ from hypothesis import strategies as st
 from sqpmpc import SQPSettings, SQPSolver
 from sqpmpc.flops import sqp_flops
 from sqpmpc.qp import OSQPBackend, make_backend
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 
 def _per_iteration(n: int) -> float:

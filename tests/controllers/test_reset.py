@@ -21,8 +21,7 @@ from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC
 from sqpmpc.controllers.distributed import StepRecord
 from sqpmpc.errors import InvalidParameterError
 from sqpmpc.simulation import simulate
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 X0 = np.array([0.4, -0.3, 0.2, 0.0, 0.0, 0.0])
 STEPS = 15

@@ -19,7 +19,7 @@ from models.falcon import FALCON, FalconReference, FalconVehicle, allocation
 from sqpmpc.controllers import DMPC, MDMPC, NMPC
 from sqpmpc.simulation import simulate
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 
 
 def _model_md() -> str:

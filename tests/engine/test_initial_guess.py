@@ -7,8 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from sqpmpc import SQPSettings, SQPSolver, kernel
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 entries = st.floats(-2e3, 2e3) | st.sampled_from([np.nan, np.inf, -np.inf])
 SOLVER = SQPSolver(falcon_instance()[0], settings=SQPSettings(warn=False), compiled=False)

@@ -17,8 +17,7 @@ from hypothesis import strategies as st
 
 from sqpmpc import SQPSettings, SQPSolver, kernel
 from sqpmpc.condensing import condense
-
-from .problems import falcon_instance
+from tests.problems import falcon_instance
 
 N, NU = 5, 4
 PARAMS, U_REF = np.zeros((N, 9)), np.zeros((N, NU))
