@@ -42,7 +42,7 @@ from sqpmpc import OCP, SQPSolver
 from sqpmpc.condensing import cost
 from sqpmpc.controllers import DMPC, NMPC
 from sqpmpc.controllers.base import SubproblemStats
-from sqpmpc.controllers.distributed import AssumedThrusts, _Job, _Solved
+from sqpmpc.controllers.distributed import _Job
 from sqpmpc.controllers.status import Fallback
 from sqpmpc.simulation import SimulationResult
 from sqpmpc.sqp import SQPSettings, SQPStatus
@@ -114,73 +114,6 @@ def scheme_loop(make, case: str, horizon: int, label: str, steps: int = STEPS) -
     result = run(config, make_controller=lambda cfg, vehicle, reference, law: make(
         vehicle, reference, law, cfg.horizon))
     return loop_row(result, case, label, horizon)
-
-
-class GaussSeidelDMPC(DMPC):
-    """DMPC with its subproblems in sequence, each against the solutions before it.
-
-    The subproblems are Algorithm 1's (13)-(15), no contraction and no F_d in the cost:
-    only the order of the pass differs from DMPC's Jacobi pass.
-    """
-
-    name = "dmpc-gauss-seidel"
-
-    def _coordinate(self, step):
-        x, x_ref, max_iter = step.x, step.x_ref, step.max_iter
-        tau_hat = step.assumed.current.copy()
-        subs, failures, states = [], [], []
-        start = time.perf_counter()
-        for prob in step.probs:
-            i = prob.sub.input
-            X_hat = self.vehicle.rollout(x, tau_hat)
-            states.append(X_hat)
-            F, elapsed, result = self._solve(_Job(prob, x, x_ref, tau_hat.copy(), X_hat, None,
-                                                  None, tau_hat[:, i:i + 1].copy(), max_iter))
-            reason = self._reason(result)
-            subs.append(self._stats(prob, result, elapsed, False, reason))
-            if F is None:
-                failures.append(reason)
-                F = tau_hat[:, i]
-            tau_hat[:, i] = F
-        return _Solved(tau_hat, subs, failures, False, (time.perf_counter() - start) * 1e3,
-                       tuple(states))
-
-
-class DampedDMPC(DMPC):
-    """DMPC whose plan is ``tau_hat + w (tau* - tau_hat)``: a damped Jacobi pass."""
-
-    name = "dmpc-damped"
-
-    def __init__(self, *args, weight: float = 0.5, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.weight = float(weight)
-
-    def _coordinate(self, step):
-        solved = super()._coordinate(step)
-        current = step.assumed.current
-        return solved._replace(tau_star=current + self.weight * (solved.tau_star - current))
-
-
-class PassesDMPC(DMPC):
-    """DMPC with ``passes`` Jacobi passes a step at one state, each against the one before.
-
-    Every pass's subproblems are recorded, so the iteration counts are per solve.
-    """
-
-    name = "dmpc-passes"
-
-    def __init__(self, *args, passes: int = 5, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.passes = int(passes)
-
-    def _coordinate(self, step):
-        solved = super()._coordinate(step)
-        subs = list(solved.subproblems)
-        for _ in range(self.passes - 1):
-            plan = solved.tau_star
-            solved = super()._coordinate(step._replace(assumed=AssumedThrusts(plan, plan)))
-            subs += solved.subproblems
-        return solved._replace(subproblems=subs)
 
 
 class IpoptSubproblem:
@@ -275,9 +208,10 @@ class _IpoptOutcome:
 
 SCHEMES = (
     ("Jacobi (DMPC)", lambda v, r, law, N: DMPC(v, r, horizon=N, law=law)),
-    ("Gauss-Seidel", lambda v, r, law, N: GaussSeidelDMPC(v, r, horizon=N, law=law)),
-    ("damped Jacobi w = 0.5", lambda v, r, law, N: DampedDMPC(v, r, horizon=N, law=law,
-                                                              weight=0.5)),
+    ("Gauss-Seidel", lambda v, r, law, N: DMPC(v, r, horizon=N, law=law,
+                                               coordination="gauss-seidel")),
+    ("damped Jacobi w = 0.5", lambda v, r, law, N: DMPC(v, r, horizon=N, law=law,
+                                                        damping=0.5)),
     ("Jacobi, IPOPT subproblems", lambda v, r, law, N: IpoptDMPC(v, r, horizon=N, law=law)),
 )
 
@@ -512,7 +446,7 @@ def main(argv: list[str] | None = None) -> None:
                         f"Only the iteration scheme changed, {case}, 300 steps")
     if "passes" in parts:
         for case in CASES:
-            _loop_table([scheme_loop(lambda v, r, law, N, p=p: PassesDMPC(
+            _loop_table([scheme_loop(lambda v, r, law, N, p=p: DMPC(
                 v, r, horizon=N, law=law, passes=p), case, N,
                 f"Jacobi, {p} pass{'es' if p > 1 else ''} a step")
                 for N in PASSES_HORIZONS for p in PASSES],

@@ -13,6 +13,8 @@ from models.falcon import Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import PlanarTrajectory, load_class, trajectory_by_name
 from sqpmpc.clock import CLOCKS
 from sqpmpc.controllers import CONTROLLERS, DMPC, MDMPC, NMPC, RDMPC, BacksteppingController
+from sqpmpc.controllers.communication import Communication
+from sqpmpc.controllers.coordination import Coordination
 from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import InvalidParameterError, unknown_name
 from sqpmpc.qp import make_backend
@@ -30,13 +32,18 @@ VEHICLES: dict[str, type[FalconVehicle]] = {"falcon": FalconVehicle, "bluerov2":
 MAX_PLANT_ERROR = 1.0
 #: The MPC controllers: every controller but the backstepping law.
 MPC = tuple(c for c in CONTROLLERS if c != "bsc")
+#: The distributed controllers and the fields only they read: coordination, network, gap.
+DISTRIBUTED = ("dmpc", "mdmpc", "rdmpc")
+_DISTRIBUTED_ONLY = ("coordination", "passes", "coordination_tolerance", "damping", "latency",
+                     "jitter", "loss", "loss_seed", "diagnose_gap")
 _RDMPC_ONLY = ("time_budget", "adapt_horizon", "i_sqp_max", "delta_i1", "delta_i2",
                "apply_late", "clock")
 #: The RunConfig fields that only some controllers read, and those controllers
 #: (:func:`build_controller`); every controller reads the other fields.
 APPLIES_TO: dict[str, tuple[str, ...]] = {
     "horizon": MPC, "backend": MPC, "formulation": MPC, "hessian": MPC,
-    "rti": ("nmpc",), "neighbour_delay": ("dmpc",), "parallel": ("dmpc",),
+    "rti": ("nmpc",), "parallel": ("dmpc",),
+    **dict.fromkeys(_DISTRIBUTED_ONLY, DISTRIBUTED),
     "contraction": ("mdmpc", "rdmpc"), **dict.fromkeys(_RDMPC_ONLY, ("rdmpc",)),
 }
 
@@ -98,8 +105,17 @@ class RunConfig:
     disturbance_scale: float = 1.0  #: multiplies the paper's disturbance
     initial_state: tuple[float, ...] = PAPER_INITIAL_STATE  #: x(0) = [x, y, psi, u, v, r]
     backend: str = "osqp"  #: QP backend
-    #: DMPC's neighbours' plans arrive this many sampling periods late (Figs 11-12: 1)
-    neighbour_delay: int = 0
+    #: the distributed controllers' coordination (None: DMPC's jacobi, mDMPC's gauss-seidel)
+    coordination: str | None = None
+    passes: int = 1  #: coordination passes per sampling instant
+    coordination_tolerance: float | None = None  #: passes stop once no force moves more (N)
+    damping: float = 1.0  #: w of each pass, in (0, 1]
+    #: the neighbours' plans arrive this many sampling periods late (Figs 11-12: 1)
+    latency: int = 0
+    jitter: int = 0  #: and up to this many more, drawn uniformly
+    loss: float = 0.0  #: the probability that a plan does not arrive
+    loss_seed: int = 0  #: of the network's draws
+    diagnose_gap: bool = False  #: each step also solves the centralized problem (the gap)
     parallel: bool = False  #: DMPC solves its three subproblems concurrently (thread pool)
     time_budget: float = 0.1  #: rDMPC t_max (s)
     adapt_horizon: bool = False  #: rDMPC also adapts N
@@ -133,7 +149,12 @@ class RunConfig:
         positive_float(self.time_budget, "time budget (s)")
         for name in ("i_sqp_max", "delta_i1", "delta_i2"):
             positive_int(getattr(self, name), name)
-        positive_int(self.neighbour_delay, "neighbour delay (sampling periods)", minimum=0)
+        _network(self)  # the network's settings fail here, before any run
+        if self.coordination is not None:
+            Coordination(self.coordination, self.passes, self.coordination_tolerance,
+                         self.damping)
+        else:
+            Coordination("jacobi", self.passes, self.coordination_tolerance, self.damping)
         positive_float(self.disturbance_scale, "disturbance scale", allow_zero=True)
         positive_float(self.input_weight_scale, "input weight scale")
         if not (np.isfinite(self.plant_error) and self.plant_error > -1):
@@ -164,6 +185,22 @@ class RunConfig:
                 f"{type(self.trajectory).__name__}")
 
 
+def _network(config: RunConfig) -> Communication:
+    """The distributed controllers' network of ``config``."""
+    return Communication(config.latency, config.jitter, config.loss, config.loss_seed)
+
+
+def _distributed_options(config: RunConfig) -> dict:
+    """The keywords of a distributed controller: its coordination, network and gap."""
+    options: dict[str, object] = {
+        "passes": config.passes, "tolerance": config.coordination_tolerance,
+        "damping": config.damping, "communication": _network(config),
+        "diagnose_gap": config.diagnose_gap}
+    if config.coordination is not None:
+        options["coordination"] = config.coordination
+    return options
+
+
 def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: FalconReference,
                      law: Backstepping):
     """The controller named by ``config``."""
@@ -176,16 +213,16 @@ def build_controller(config: RunConfig, vehicle: FalconVehicle, reference: Falco
                     hessian=hessian, rti=config.rti)
     if config.controller == "dmpc":
         return DMPC(vehicle, reference, horizon=N, law=law, backend=backend, formulation=form,
-                    hessian=hessian, neighbour_delay=config.neighbour_delay,
-                    parallel=config.parallel)
+                    hessian=hessian, parallel=config.parallel, **_distributed_options(config))
     if config.controller == "mdmpc":
         return MDMPC(vehicle, reference, law=law, horizon=N, backend=backend, formulation=form,
-                     hessian=hessian, contraction=config.contraction)
+                     hessian=hessian, contraction=config.contraction,
+                     **_distributed_options(config))
     return RDMPC(vehicle, reference, law=law, horizon=N, backend=backend, formulation=form,
                  hessian=hessian, contraction=config.contraction, t_max=config.time_budget,
                  adapt_horizon=config.adapt_horizon, apply_late=config.apply_late,
                  clock=config.clock, i_max=config.i_sqp_max, delta_i1=config.delta_i1,
-                 delta_i2=config.delta_i2)
+                 delta_i2=config.delta_i2, **_distributed_options(config))
 
 
 def vehicle_class(name: str) -> type[FalconVehicle]:
@@ -244,7 +281,11 @@ def run(config: RunConfig, progress=None, make_controller=None) -> SimulationRes
         "disturbance_scale": config.disturbance_scale,
         "initial_state": list(map(float, config.initial_state)),
         "backend": None if config.controller == "bsc" else config.backend,
-        "neighbour_delay": config.neighbour_delay if config.controller == "dmpc" else None,
+        **({"coordination": controller.coordination.scheme, "passes": config.passes,
+            "coordination_tolerance": config.coordination_tolerance, "damping": config.damping,
+            "latency": config.latency, "jitter": config.jitter, "loss": config.loss,
+            "loss_seed": config.loss_seed, "diagnose_gap": config.diagnose_gap}
+           if config.controller in DISTRIBUTED else {}),
         "parallel": config.parallel if config.controller == "dmpc" else None,
         "time_budget": config.time_budget if config.controller == "rdmpc" else None,
         "apply_late": config.apply_late if config.controller == "rdmpc" else None,

@@ -77,6 +77,14 @@ class Vehicle(Protocol):
         """One subsystem with its generalized input, (13b)-(15b)."""
         ...
 
+    def force_dynamics(self) -> DiscreteDynamics:
+        """The whole vehicle with the generalized thrusts as inputs (stage parameters zero).
+
+        The model whose rollout is :meth:`rollout`: the centralized problem of the
+        distributed controllers' coordination and gap (docs/coordination.md).
+        """
+        ...
+
     def rollout(self, x0: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """States ``(N + 1, nx)`` under generalized thrusts ``tau (N, n_force)``."""
         ...

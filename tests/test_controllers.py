@@ -12,6 +12,7 @@ from models.trajectories import trajectory_by_name
 from sqpmpc.clock import CostClock, CostModel
 from sqpmpc.controllers import DMPC, NMPC, RDMPC
 from sqpmpc.controllers.base import PRECLIP_TOL, shift
+from sqpmpc.controllers.communication import Communication, Network
 from sqpmpc.controllers.distributed import AssumedThrusts
 from sqpmpc.controllers.status import OK, RELAXED
 from sqpmpc.errors import InvalidParameterError
@@ -119,7 +120,7 @@ def test_dmpc_assumed_trajectories_are_the_shifted_solutions():
 
 
 def test_dmpc_with_delayed_neighbours_tracks():
-    result = run(RunConfig(controller="dmpc", trajectory="sine", neighbour_delay=1))
+    result = run(RunConfig(controller="dmpc", trajectory="sine", latency=1))
     assert summarize(result)["mean_position_error_last_10s"] < CONVERGED_TOL
 
 
@@ -420,38 +421,51 @@ def test_concurrent_dmpc_uses_a_worker_per_core_beyond_the_callers():
 
 
 def test_assumed_thrusts_fit_a_new_horizon_by_truncating_or_repeating_the_last_stage():
-    from sqpmpc.controllers.distributed import AssumedThrusts
 
     tau = np.arange(12.0).reshape(4, 3)
-    assumed = AssumedThrusts(tau, tau + 100.0)
+    assumed = AssumedThrusts(tau)
     longer, shorter = assumed.fit(6), assumed.fit(2)
     np.testing.assert_array_equal(longer.current, np.vstack([tau, tau[-1:], tau[-1:]]))
-    np.testing.assert_array_equal(longer.previous[-1], tau[-1] + 100.0)
     np.testing.assert_array_equal(shorter.current, tau[:2])
 
 
 def test_a_subsystem_reads_its_neighbours_plans_k_steps_late_and_its_own_latest():
-    """neighbour_delay = 2, built by hand: the plan of two steps before, shifted twice."""
-    reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    dmpc = DMPC(FalconVehicle(), reference, horizon=4, neighbour_delay=2)
-    latest = np.arange(12.0).reshape(4, 3)
-    two_before = 100.0 + np.arange(12.0).reshape(4, 3)  # rows (100, 101, 102), (103, ...)
-    assumed = AssumedThrusts(latest, latest + 50.0, (two_before,))
-    seen_by_sway = dmpc.assumed_forces(assumed, 1)
-    # its own column is the latest plan, already shifted: (1, 4, 7, 10)
-    np.testing.assert_array_equal(seen_by_sway, [[106.0, 1.0, 108.0], [109.0, 4.0, 111.0],
-                                                 [109.0, 7.0, 111.0], [109.0, 10.0, 111.0]])
-    np.testing.assert_array_equal(assumed.current, latest)  # the view is a copy
-    # The history keeps K - 1 plans beyond the previous one.
-    later = assumed.then(latest + 1.0, 2)
-    assert later.previous is latest and later.earlier == (assumed.previous,)
-    assert assumed.then(latest, 1).earlier == () and assumed.then(latest, 0).earlier == ()
+    """Latency 2, built by hand: the plan sent two steps before, shifted twice."""
+    network = Network(Communication(latency=2), 3, (0, 1, 2))
+    plans = [100.0 * k + np.arange(12.0).reshape(4, 3) for k in range(4)]
+    views = network.next_step(plans[0], fresh=True)
+    for k in (1, 2, 3):
+        views = network.next_step(plans[k], fresh=False)
+    seen_by_sway = views[1]
+    # its own column is the latest plan, (301, 304, 307, 310); the others' are the plan
+    # meant for step 1, shifted twice: rows (106, 108), (109, 111), (109, 111), (109, 111)
+    np.testing.assert_array_equal(seen_by_sway, [[106.0, 301.0, 108.0], [109.0, 304.0, 111.0],
+                                                 [109.0, 307.0, 111.0], [109.0, 310.0, 111.0]])
+    np.testing.assert_array_equal(plans[3], 300.0 + np.arange(12.0).reshape(4, 3))  # copies
 
+
+def test_a_lost_plan_leaves_the_receivers_copy_shifted_and_losses_repeat_with_the_seed():
+    def run_network(seed):
+        network = Network(Communication(loss=0.5, seed=seed), 3, (0, 1, 2))
+        seen = [network.next_step(np.full((4, 3), 0.0) + np.arange(4.0)[:, None], True)]
+        for k in range(1, 8):
+            seen.append(network.next_step(np.full((4, 3), 10.0 * k), False))
+        return seen, network.lost, network.sent
+
+    seen, lost, sent = run_network(1)
+    again, lost_again, _ = run_network(1)
+    assert lost == lost_again and 0 < lost < sent
+    for a, b in zip(seen, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    for k, views in enumerate(seen[1:], start=1):
+        for view in views:
+            for column in view.T:  # 10 k on time, else an older plan, shifted
+                assert column[0] == 10.0 * k or column[0] < 10.0 * k
 
 def test_late_neighbours_plans_are_the_solutions_of_k_plus_one_steps_before_in_closed_loop():
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
-    dmpc = DMPC(vehicle, reference, horizon=5, neighbour_delay=2)
+    dmpc = DMPC(vehicle, reference, horizon=5, communication=Communication(latency=2))
     x, solutions = np.array([0.5, 0, 0, 0, 0, 0.0]), []
     for k in range(4):
         x = vehicle.step(x, dmpc.command(k * 0.1, x).tau)
@@ -464,11 +478,13 @@ def test_late_neighbours_plans_are_the_solutions_of_k_plus_one_steps_before_in_c
         np.testing.assert_allclose(X_hat, vehicle.rollout(x4, tau), rtol=1e-12)
 
 
-def test_a_neighbour_delay_is_a_whole_number_of_steps():
-    reference = FalconReference(trajectory_by_name("sine"), FALCON)
+def test_a_latency_is_a_whole_number_of_steps_and_a_loss_a_probability():
     for bad in (-1, 1.5, True):
-        with pytest.raises(InvalidParameterError, match="neighbour delay"):
-            DMPC(FalconVehicle(), reference, neighbour_delay=bad)
+        with pytest.raises(InvalidParameterError, match="latency"):
+            Communication(latency=bad)
+    for bad in (-0.1, 1.0, True):
+        with pytest.raises(InvalidParameterError, match="loss must be a probability"):
+            Communication(loss=bad)
 
 
 def test_a_vehicles_own_weights_are_the_ones_its_controllers_use():
@@ -527,8 +543,10 @@ def test_a_summary_gives_each_step_extras_range_and_mean():
     result = run(RunConfig(controller="rdmpc", trajectory="sine", steps=30))
     summary = summarize(result)
     keys = {"i_sqp_max", "horizon", "t_proc_ms", "t_max_ms", "deadline_stops", "parallel_wall_ms",
-            "sequential_wall_ms"}
-    assert all(set(s.extra) == keys for s in result.stats)  # Algorithm 3 and the two timings
+            "sequential_wall_ms", "ideal_parallel_wall_ms", "coordination_passes",
+            "communication_rounds"}
+    # Algorithm 3, the three timings and the coordination's passes and rounds
+    assert all(set(s.extra) == keys for s in result.stats)
     assert {s.extra["t_max_ms"] for s in result.stats} == {100.0}  # the paper's 0.1 s
     for name in ("surge", "sway", "yaw"):  # per subproblem, over the steps
         subs = [sub for s in result.stats for sub in s.subproblems if sub.name == name]
@@ -788,9 +806,9 @@ def test_a_run_configs_rti_and_delayed_neighbours_reach_their_controllers():
     for choice, delay in ((True, 3), (False, 0)):
         nmpc = build_controller(RunConfig(controller="nmpc", rti=choice), FalconVehicle(),
                                 reference, law)
-        dmpc = build_controller(RunConfig(controller="dmpc", neighbour_delay=delay),
+        dmpc = build_controller(RunConfig(controller="dmpc", latency=delay),
                                 FalconVehicle(), reference, law)
-        assert (nmpc.rti, dmpc.neighbour_delay) == (choice, delay)
+        assert (nmpc.rti, dmpc.communication.latency) == (choice, delay)
 
 
 class _Raising:

@@ -19,7 +19,10 @@ SAMPLES = {
     "simulate": {
         "--trajectory": "eight", "--vehicle": "bluerov2", "--steps": "7", "--horizon": "3",
         "--plant-error": "0.1", "--disturbance": "paper", "--disturbance-scale": "2",
-        "--initial-state": "0.1,0,0,0,0,0", "--backend": "daqp", "--neighbour-delay": "2",
+        "--initial-state": "0.1,0,0,0,0,0", "--backend": "daqp", "--latency": "2",
+        "--coordination": "sensitivity", "--passes": "3", "--coordination-tolerance": "0.1",
+        "--damping": "0.5", "--jitter": "1", "--loss": "0.2", "--loss-seed": "4",
+        "--diagnose-gap": "",
         "--time-budget": "0.05", "--adapt-horizon": "", "--i-sqp-max": "7", "--delta-i1": "3",
         "--delta-i2": "4", "--apply-late": "", "--parallel": "", "--method": "rk4",
         "--dt": "0.05", "--formulation": "sparse", "--hessian": "exact", "--rti": "",

@@ -166,7 +166,7 @@ def project_mdmpc(name: str, i: int, path: str, form: str):
     vehicle, reference, law = project(name)
     m = MDMPC(vehicle, reference, horizon=p.N, law=law, backend=backend(path),
               settings=TIGHT, contraction=form)
-    m.assumed = AssumedThrusts(p.tau_hat.copy(), p.tau_hat.copy())
+    m.assumed = AssumedThrusts(p.tau_hat.copy())
     cmd = m.command(p.t, p.x)
     return m.last_step.solution, cmd.stats
 

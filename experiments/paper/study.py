@@ -86,7 +86,7 @@ def _tracking_runs(plan: Plan, base: RunConfig) -> list[PlannedRun]:
 def _scenario_runs(plan: Plan, base: RunConfig) -> list[PlannedRun]:
     """Figs 11-12 with K-step-late neighbours, and the bad weights of Section 5.2."""
     runs = [PlannedRun(MISMATCH, f"{case}_K{K}", "dmpc",
-                       replace(base, controller="dmpc", trajectory=case, neighbour_delay=K))
+                       replace(base, controller="dmpc", trajectory=case, latency=K))
             for case, K in plan.neighbour_delays]
     runs += [PlannedRun(WEIGHTS, f"{case}_R{scale:g}", c,
                         replace(base, controller=c, trajectory=case, input_weight_scale=scale))

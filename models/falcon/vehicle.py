@@ -109,6 +109,10 @@ class FalconVehicle:
         input_map[subsystem.input, 0] = 1.0
         return FalconDynamics(self.parameters, self.dt, input_map, subsystem.states, self.method)
 
+    def force_dynamics(self) -> FalconDynamics:
+        """Full state, the generalized thrusts as inputs: the model of :meth:`rollout`."""
+        return FalconDynamics(self.parameters, self.dt, method=self.method)
+
     def rollout(self, x0, tau):
         """States under generalized thrusts ``tau (N, 3)``."""
         tau = np.ascontiguousarray(tau, dtype=np.float64)

@@ -12,7 +12,7 @@ import os
 import time
 from abc import ABC, abstractmethod
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -26,6 +26,8 @@ from ..sqp import SQPResult, SQPSettings, SQPSolver, SQPStatus
 from ..validation import measurement, positive_float, positive_int
 from ..vehicle import LyapunovDesign, Reference, Subsystem, Vehicle
 from .base import Command, SafeCommand, StepStats, SubproblemStats, shift
+from .communication import Communication, Network
+from .coordination import CentralizedCost, Coordination, reference_with_terms, sensitivity
 from .nmpc import NMPC, controller_settings, subproblem_stats
 from .status import OK, RELAXED, Fallback, StepStatus, fallback
 
@@ -39,12 +41,12 @@ class _Subproblem:
 
     def __init__(self, vehicle: Vehicle, sub: Subsystem, horizon: int,
                  backend, settings, formulation: str, hessian: str,
-                 clock: Clock | None) -> None:
+                 clock: Clock | None, proximal: float = 0.0) -> None:
         idx = np.asarray(sub.states)
         self.sub = sub
         self.idx = idx
         self.ocp = OCP(vehicle.subsystem_dynamics(sub), horizon, vehicle.Q[np.ix_(idx, idx)],
-                       np.array([[vehicle.r_weight]]), vehicle.P[np.ix_(idx, idx)],
+                       np.array([[vehicle.r_weight + proximal]]), vehicle.P[np.ix_(idx, idx)],
                        np.array([-vehicle.force_limit]), np.array([vehicle.force_limit]))
         self.solver = SQPSolver(self.ocp, backend, settings, formulation, hessian)
         self.solver.clock = clock
@@ -52,39 +54,24 @@ class _Subproblem:
 
 @dataclass(frozen=True)
 class AssumedThrusts:
-    """The assumed generalized thrusts of (16), carried from one step to the next."""
+    """The assumed generalized thrusts of (16), carried from one step to the next.
+
+    What each subsystem reads of the others' plans is the network's
+    (:mod:`.communication`): the ideal network reads ``current``.
+    """
 
     current: np.ndarray  #: tau_hat, (N, n_force): the shifted last solution
-    previous: np.ndarray  #: the step before's, read by neighbours one step late (Figs 11-12)
-    #: the assumed thrusts of the steps before ``previous``, newest first: what neighbours
-    #: more than one step late read (``DMPC(neighbour_delay=K)`` keeps K - 1 of them)
-    earlier: tuple[np.ndarray, ...] = ()
 
     def fit(self, horizon: int) -> AssumedThrusts:
         """Truncated or extended (repeating the last stage) to N stages."""
-        def fitted(tau):
-            if tau.shape[0] >= horizon:
-                return tau[:horizon].copy()
-            return np.vstack([tau, np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)])
-        return AssumedThrusts(fitted(self.current), fitted(self.previous),
-                              tuple(fitted(tau) for tau in self.earlier))
+        return AssumedThrusts(fitted(self.current, horizon))
 
-    def then(self, current: np.ndarray, delay: int) -> AssumedThrusts:
-        """The next step's: ``current``, with this step's pushed back; ``delay`` steps kept."""
-        return AssumedThrusts(current, self.current,
-                              (self.previous, *self.earlier)[:max(delay - 1, 0)])
 
-    def late_by(self, delay: int) -> np.ndarray:
-        """The assumed thrusts of ``delay`` steps before, shifted by (16) to this step.
-
-        A run younger than ``delay`` steps gives its oldest, shifted by its age.
-        """
-        held = (self.current, self.previous, *self.earlier)
-        age = min(delay, len(held) - 1)
-        tau = held[age]
-        for _ in range(age):
-            tau = shift(tau)
-        return tau
+def fitted(tau: np.ndarray, horizon: int) -> np.ndarray:
+    """``tau`` (N, ...) truncated or extended, repeating its last stage, to ``horizon``."""
+    if tau.shape[0] >= horizon:
+        return tau[:horizon].copy()
+    return np.concatenate([tau, np.repeat(tau[-1:], horizon - tau.shape[0], axis=0)])
 
 
 @dataclass(frozen=True)
@@ -123,6 +110,10 @@ class _Solved(NamedTuple):
     section_ms: float  #: wall time of the solves
     assumed_states: tuple[np.ndarray, ...]  #: for the StepRecord
     contraction: tuple[tuple[float, float, bool], ...] = ()
+    passes: int = 1  #: the coordination's passes done
+    rounds: int = 1  #: communication rounds: one per pass, one per solve in sequence
+    ideal_ms: float = 0.0  #: ideal-parallel time: each pass's slowest solve, or all in sequence
+    gap: dict[str, float] | None = None  #: with ``diagnose_gap``: :meth:`_Distributed.gap`
 
 
 class _Draft(NamedTuple):
@@ -186,6 +177,25 @@ class _Step(NamedTuple):
     max_iter: int | None  #: i_SQP,max of this step; None: the settings'
     assumed: AssumedThrusts
     deadline: StepDeadline
+    #: each subsystem's assumed thrusts (N, n_force), as the network delivered them
+    views: list[np.ndarray] | None = None
+
+
+@dataclass
+class _PassLog:
+    """What the passes of one step have computed so far."""
+
+    plan: np.ndarray  #: each subsystem's latest plan in its own column (N, n_force)
+    views: list[np.ndarray]  #: each subsystem's assumed thrusts, as the network delivered
+    first: np.ndarray | None  #: mDMPC: the first inputs of the contraction's sequence
+    subs: list[SubproblemStats] = field(default_factory=list)
+    failures: list[Fallback] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)  #: the first pass's X_hat
+    contraction: list[tuple[float, float, bool]] = field(default_factory=list)
+    relaxed: bool = False
+    passes: int = 0
+    rounds: int = 0
+    ideal_ms: float = 0.0
 
 
 class _Distributed(ABC):
@@ -201,11 +211,22 @@ class _Distributed(ABC):
     def __init__(self, vehicle: Vehicle, reference: Reference, *, horizon: int,
                  law: LyapunovDesign | None, backend: str | QPBackend,
                  settings: SQPSettings | None, formulation: str, hessian: str,
-                 clock: str | Clock | None, neighbour_delay: int = 0) -> None:
+                 clock: str | Clock | None, coordination: str | Coordination,
+                 passes: int = 1, tolerance: float | None = None, damping: float = 1.0,
+                 communication: Communication | None = None,
+                 diagnose_gap: bool = False, proximal: float = 0.0) -> None:
         self.vehicle = vehicle
-        #: K: the neighbours' plans a subsystem sees are K sampling periods old
-        self.neighbour_delay = positive_int(neighbour_delay, "neighbour delay (steps)",
-                                            minimum=0)
+        if isinstance(coordination, Coordination):
+            self.coordination = coordination
+        else:
+            self.coordination = Coordination(coordination, passes, tolerance, damping, proximal)
+        self.communication = communication or Communication()
+        self.network = Network(self.communication, len(vehicle.subsystems),
+                               tuple(sub.input for sub in vehicle.subsystems))
+        #: each step also solves the centralized problem and records the gap (:meth:`gap`)
+        self.diagnose_gap = bool(diagnose_gap)
+        self._central: dict[int, CentralizedCost] = {}
+        self._optimum: np.ndarray | None = None  #: the last step's F*, for a warm start
         self.clock: Clock | None = None if clock is None else make_clock(clock)
         self.hessian = hessian
         self.reference = reference
@@ -218,6 +239,7 @@ class _Distributed(ABC):
         self._problems: dict[int, list[_Subproblem]] = {}
         self._init: dict[int, NMPC] = {}
         self._pool: ThreadPoolExecutor | None = None  #: DMPC's workers, with parallel=True
+        self.workers = 0  #: worker threads beside the caller's
         self.assumed: AssumedThrusts | None = None  #: None until step 1 solves (7)
         self.last_step = StepRecord()
 
@@ -239,7 +261,8 @@ class _Distributed(ABC):
         if horizon not in self._problems:
             self._problems[horizon] = [
                 _Subproblem(self.vehicle, sub, horizon, self.backend, self.settings,
-                            self.formulation, self.hessian, self.clock)
+                            self.formulation, self.hessian, self.clock,
+                            self.coordination.proximal)
                 for sub in self.vehicle.subsystems]
         return self._problems[horizon]
 
@@ -255,6 +278,8 @@ class _Distributed(ABC):
     def reset(self) -> None:
         """Back to the state of construction: the next step solves (7) again, fresh QPs."""
         self.assumed = None
+        self.network.reset()
+        self._optimum = None
         self.last_step = StepRecord()
         for problems in self._problems.values():
             for prob in problems:
@@ -270,8 +295,7 @@ class _Distributed(ABC):
             thrusts = result.U if result.status.usable else nmpc.initial_guess(t)
         except BackendError:  # the assumed thrusts then start from B+ tau_d
             thrusts = nmpc.initial_guess(t)
-        tau = self.vehicle.generalize(thrusts)
-        return AssumedThrusts(tau, tau.copy())
+        return AssumedThrusts(self.vehicle.generalize(thrusts))
 
     def solve_subproblem(self, prob: _Subproblem, x: np.ndarray, x_ref: np.ndarray,
                          tau_hat: np.ndarray) -> np.ndarray | None:
@@ -305,24 +329,239 @@ class _Distributed(ABC):
         t, x = measurement(t, x, self.vehicle.nx)
         return self._finish(self._plan(t, x, self.horizon, None, NO_DEADLINE))
 
+    # -- coordination -----------------------------------------------------------------
     @abstractmethod
+    def _guess(self, step: _Step, i: int, view: np.ndarray) -> np.ndarray:
+        """Subsystem ``i``'s first-pass initial guess (N, 1) from its assumed thrusts."""
+
+    def _reference_input(self, step: _Step, i: int) -> np.ndarray | None:
+        """The cost's reference input of subsystem ``i`` (N, 1), None for 0 (DMPC)."""
+        return None
+
+    def _box(self, step: _Step, i: int, first: np.ndarray | None):
+        """``(bounds, relaxed, record)`` of subsystem ``i``'s solve: DMPC's the plain box."""
+        return None, False, None
+
+    def _unsolved(self, U0: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """The force of a subproblem without a solution: its own latest plan (16)."""
+        return own
+
+    def _job(self, step: _Step, prob: _Subproblem, view, X_hat, U0, first) -> tuple:
+        """``(job, relaxed, record)``: a solve of ``prob`` against the assumed ``view``."""
+        i = prob.sub.input
+        co = self.coordination
+        g = None
+        if co.sensitivity:
+            g = sensitivity(self.central_cost(step.times.size - 1), prob.sub,
+                            prob.solver.ocp.dynamics, step.x, step.x_ref, view, X_hat)
+        u_ref = reference_with_terms(self._reference_input(step, i), self.vehicle.r_weight, g,
+                                     co.proximal, view[:, i])
+        bounds, relaxed, record = self._box(step, i, first)
+        job = _Job(prob, step.x, step.x_ref, view, X_hat, u_ref, bounds, U0, step.max_iter)
+        return job, relaxed, record
+
     def _coordinate(self, step: _Step) -> _Solved:
-        """Steps 3-4: the subproblems of one step, as this controller coordinates them."""
+        """Steps 3-4: the passes of this controller's coordination over the subproblems.
+
+        Each pass solves every subproblem once, in Jacobi or Gauss-Seidel order; its plans
+        go to the others over the network. Stops after ``passes``, at the tolerance, or at
+        the step's deadline (the plan so far stands).
+        """
+        co = self.coordination
+        assert step.views is not None
+        log = _PassLog(step.assumed.current.copy(), [view.copy() for view in step.views],
+                       self._first(step))
+        start = time.perf_counter()
+        for p in range(co.passes):
+            before = log.plan.copy()
+            stopped = (self._parallel_pass if co.parallel else self._sequential_pass)(step, log, p)
+            log.passes += 1
+            if stopped or (co.tolerance is not None
+                           and np.abs(log.plan - before).max() <= co.tolerance):
+                break
+        return _Solved(log.plan, log.subs, log.failures, log.relaxed,
+                       (time.perf_counter() - start) * 1e3, tuple(log.states),
+                       tuple(log.contraction), log.passes, log.rounds, log.ideal_ms)
+
+    def _first(self, step: _Step) -> np.ndarray | None:
+        """mDMPC's first inputs of the contraction's sequence (h at the start); DMPC: None."""
+        return None
+
+    def _take(self, log: _PassLog, p: int, prob: _Subproblem, U0, outcome, relaxed: bool):
+        """Record a solve's outcome and its force, damped, in the plan (not yet sent)."""
+        F, elapsed, result = outcome
+        i = prob.sub.input
+        reason = self._reason(result)
+        log.subs.append(self._stats(prob, result, elapsed, relaxed, reason))
+        if F is None:
+            if p == 0:
+                log.failures.append(reason)
+            F = self._unsolved(U0, log.plan[:, i]) if p == 0 else log.plan[:, i]
+        w = self.coordination.damping
+        if w != 1.0:
+            F = log.plan[:, i] + w * (F - log.plan[:, i])
+        log.plan[:, i] = F
+        if log.first is not None:
+            log.first[i] = F[0]
+        return elapsed
+
+    def _guess_of(self, step: _Step, log: _PassLog, p: int, i: int) -> np.ndarray:
+        """A pass's initial guess: the controller's on the first pass, then the plan so far."""
+        if p == 0:
+            return self._guess(step, i, log.views[i])
+        return log.plan[:, i:i + 1].copy()
+
+    def _parallel_pass(self, step: _Step, log: _PassLog, p: int) -> bool:
+        """One Jacobi-order pass: every subproblem against the views of the pass before."""
+        jobs, boxes = [], []
+        shared = None
+        if all(np.array_equal(view, log.views[0]) for view in log.views):
+            shared = self.vehicle.rollout(step.x, log.views[0])
+        for j, prob in enumerate(step.probs):
+            view = log.views[j]
+            X_hat = shared if shared is not None else self.vehicle.rollout(step.x, view)
+            job, relaxed, record = self._job(step, prob, view, X_hat,
+                                             self._guess_of(step, log, p, prob.sub.input),
+                                             log.first)
+            jobs.append(job)
+            boxes.append((relaxed, record))
+        if step.deadline.passed():
+            if p == 0:
+                for job, (relaxed, record) in zip(jobs, boxes, strict=True):
+                    i = job.prob.sub.input
+                    log.subs.append(self._stats(job.prob, None, 0.0, relaxed, Fallback.DEADLINE))
+                    log.failures.append(Fallback.DEADLINE)
+                    self._take_unsolved(log, i, self._unsolved(job.U0, log.plan[:, i]),
+                                        relaxed, record)
+            return True
+        outcomes = self._concurrently(jobs) if self._pool is not None else [
+            self._solve(job, step.deadline.in_solve()) for job in jobs]
+        slowest = 0.0
+        for job, outcome, (relaxed, record) in zip(jobs, outcomes, boxes, strict=True):
+            step.deadline.count(outcome[2])
+            slowest = max(slowest, self._take(log, p, job.prob, job.U0, outcome, relaxed))
+            self._note(log, p, job.X_hat, relaxed, record)
+        for j, prob in enumerate(step.probs):
+            self.network.exchange(log.views, j, log.plan[:, prob.sub.input].copy())
+        log.rounds += 1
+        log.ideal_ms += slowest
+        return False
+
+    def _sequential_pass(self, step: _Step, log: _PassLog, p: int) -> bool:
+        """One Gauss-Seidel pass: each subproblem against the plans solved before it."""
+        for j, prob in enumerate(step.probs):
+            i = prob.sub.input
+            U0 = self._guess_of(step, log, p, i)
+            if step.deadline.passed():
+                if p > 0:
+                    return True
+                log.subs.append(self._stats(prob, None, 0.0, False, Fallback.DEADLINE))
+                log.failures.append(Fallback.DEADLINE)
+                _, relaxed, record = self._box(step, i, log.first)
+                self._take_unsolved(log, i, self._unsolved(U0, log.plan[:, i]), relaxed, record)
+                continue
+            X_hat = self.vehicle.rollout(step.x, log.views[j])
+            job, relaxed, record = self._job(step, prob, log.views[j], X_hat, U0, log.first)
+            outcome = self._solve(job, step.deadline.in_solve())
+            step.deadline.count(outcome[2])
+            log.ideal_ms += self._take(log, p, prob, U0, outcome, relaxed)
+            self._note(log, p, X_hat, relaxed, record)
+            self.network.exchange(log.views, j, log.plan[:, i].copy())
+            log.rounds += 1
+        return False
+
+    def _take_unsolved(self, log: _PassLog, i: int, F, relaxed: bool, record) -> None:
+        log.plan[:, i] = F
+        if log.first is not None:
+            log.first[i] = F[0]
+        log.relaxed |= relaxed
+        if record is not None:
+            log.contraction.append(record)
+        for view in log.views:
+            view[:, i] = F
+
+    @staticmethod
+    def _note(log: _PassLog, p: int, X_hat, relaxed: bool, record) -> None:
+        """The first pass's assumed states and contraction records, any pass's relaxation."""
+        log.relaxed |= relaxed
+        if p == 0:
+            log.states.append(X_hat)
+            if record is not None:
+                log.contraction.append(record)
+
+    def _concurrently(self, jobs: list[_Job]) -> list:
+        """Solve ``jobs`` on the calling thread and the workers, each job once, in any order."""
+        assert self._pool is not None
+        outcomes: list = [None] * len(jobs)
+        claims = itertools.count()  # next() on a count is atomic under the GIL
+
+        def drain() -> None:
+            while (i := next(claims)) < len(jobs):
+                outcomes[i] = self._solve(jobs[i])
+
+        futures = [self._pool.submit(drain) for _ in range(self.workers)]
+        drain()
+        for future in futures:
+            future.result()  # re-raises a worker's exception here
+        return outcomes
+
+    # -- the gap to the centralized optimum -----------------------------------------------
+    def central_cost(self, horizon: int) -> CentralizedCost:
+        """The centralized problem of the coordination and the gap, for horizon N."""
+        if horizon not in self._central:
+            self._central[horizon] = CentralizedCost(self.vehicle, horizon)
+        return self._central[horizon]
+
+    def gap(self, t: float, x, times, x_ref, plan: np.ndarray) -> dict[str, float]:
+        """The distributed ``plan`` against the centralized optimum F* at the same state.
+
+        ``gap_cost_rel``: (J(plan) - J(F*)) / J(F*) in the centralized cost of
+        :class:`~.coordination.CentralizedCost` (with mDMPC's F_d as its reference input);
+        ``gap_first_input``: max_i |F_i(0) - F_i*(0)| (N). F* is the better of the solves
+        from the plan and from the last step's F*, shifted.
+        """
+        horizon = plan.shape[0]
+        central = self.central_cost(horizon)
+        u_ref = self.reference_forces(times)
+        limit = self.vehicle.force_limit
+        starts = [np.clip(plan, -limit, limit)]
+        if self._optimum is not None and self._optimum.shape == plan.shape:
+            starts.append(shift(self._optimum))
+        best, best_cost = None, np.inf
+        for U0 in starts:
+            F, _ = central.optimum(x, x_ref, u_ref, U0, self.backend
+                                   if isinstance(self.backend, str) else "osqp")
+            cost = central.value(x, F, x_ref, u_ref)
+            if np.isfinite(cost) and cost < best_cost:
+                best, best_cost = F, cost
+        if best is None:
+            return {"gap_cost_rel": np.nan, "gap_first_input": np.nan}
+        self._optimum = best
+        cost = central.value(x, plan, x_ref, u_ref)
+        return {"gap_cost_rel": (cost - best_cost) / best_cost,
+                "gap_first_input": float(np.abs(plan[0] - best[0]).max())}
+
+    def reference_forces(self, times) -> np.ndarray | None:
+        """The subproblems' reference input over the horizon: None (0) for DMPC."""
+        return None
 
     def _plan(self, t, x, horizon, max_iter, deadline: StepDeadline) -> _Draft:
         """Steps 2-5: the subproblems, the command, the next assumed thrusts."""
         start = time.perf_counter()
+        fresh = self.assumed is None
         if self.assumed is None:
             self.assumed = self._initialize(t, x, horizon)
         elif self.assumed.current.shape[0] != horizon:
             self.assumed = self.assumed.fit(horizon)
+            self.network.fit(lambda tau: fitted(tau, horizon))
+        views = self.network.next_step(self.assumed.current, fresh)
         probs = self.problems(horizon)
         times = t + np.arange(horizon + 1) * self.vehicle.dt
         x_ref = self.reference.states(times, x)
         # A failed subproblem keeps its safe input (its shifted assumed thrust in DMPC, the
         # auxiliary law's first input in mDMPC, feasible by Theorem 1) and marks the step.
         solved = self._coordinate(_Step(t, x, times, x_ref, probs, max_iter, self.assumed,
-                                        deadline))
+                                        deadline, views))
         tau_star, failures = solved.tau_star, solved.failures
         thrusts = self.vehicle.allocate(tau_star[0])
         status = fallback(failures[0]) if failures else (RELAXED if solved.relaxed else OK)
@@ -335,7 +574,9 @@ class _Distributed(ABC):
             self.last_step = StepRecord(solved.assumed_states, solved.contraction)
         else:
             self.last_step = StepRecord(solved.assumed_states, solved.contraction, tau_star)
-            self.assumed = self.assumed.then(shift(tau_star), self.neighbour_delay)  # (16)
+            self.assumed = AssumedThrusts(shift(tau_star))  # (16)
+        if self.diagnose_gap:
+            solved = solved._replace(gap=self.gap(t, x, times, x_ref, tau_star))
         return _Draft(thrusts, forces, computed, status, solved, start)
 
     def _finish(self, draft: _Draft, extra: dict[str, float] | None = None) -> Command:
@@ -350,7 +591,10 @@ class _Distributed(ABC):
         solved = draft.solved
         subs = solved.subproblems
         slowest = max((s.solve_ms for s in subs), default=0.0)
-        timing = {"parallel_wall_ms": slowest, "sequential_wall_ms": sum(s.solve_ms for s in subs)}
+        timing = {"parallel_wall_ms": slowest, "sequential_wall_ms": sum(s.solve_ms for s in subs),
+                  "ideal_parallel_wall_ms": solved.ideal_ms,
+                  "coordination_passes": float(solved.passes),
+                  "communication_rounds": float(solved.rounds), **(solved.gap or {})}
         if self._pool is not None:
             timing["handoff_wall_ms"] = solved.section_ms - slowest
         return StepStats(status=draft.status, solve_ms=elapsed,
@@ -393,8 +637,7 @@ class _Distributed(ABC):
         thrusts = self.vehicle.allocate(tau[0])
         if not self.safe.valid(thrusts):
             return None
-        held = () if self.assumed is None else (self.assumed.previous, *self.assumed.earlier)
-        self.assumed = AssumedThrusts(shift(tau), tau, held[:max(self.neighbour_delay - 1, 0)])
+        self.assumed = AssumedThrusts(shift(tau))
         return thrusts
 
 
@@ -415,11 +658,18 @@ class DMPC(_Distributed):
         QP formulation of every subproblem and of step 1 (see :class:`NMPC`).
     hessian : str
         Hessian of every subproblem's QPs (see :class:`NMPC`).
-    neighbour_delay : int
-        Communication latency in sampling periods, K >= 0: each subsystem builds its
-        assumed trajectory from its neighbours' solutions of K steps before, shifted K
-        times more by (16), and its own from the latest one. 0 (the default) is Algorithm
-        1; 1 is Figs 11-12's "solution of its neighbors for the previous time".
+    coordination : {"jacobi", "gauss-seidel", "sensitivity"} or Coordination
+        How the subproblems of a step are coordinated (:mod:`.coordination`); "jacobi",
+        one pass, is Algorithm 1.
+    passes, tolerance, damping
+        The coordination's passes per sampling instant, the plan change (N) below which
+        they stop early (None: never), and the damping w of each pass (1: none).
+    communication : Communication, optional
+        The links' latency K, jitter and loss (:mod:`.communication`); the default is
+        the ideal network. ``Communication(latency=1)`` is Figs 11-12's "solution of its
+        neighbors for the previous time".
+    diagnose_gap : bool
+        Each step also solves the centralized problem and records the gap (:meth:`gap`).
     parallel : bool
         Solve the subproblems concurrently: the calling thread and up to (cores - 1)
         worker threads draw them from one queue. The compiled SQP path releases the GIL,
@@ -438,11 +688,15 @@ class DMPC(_Distributed):
     def __init__(self, vehicle: Vehicle, reference: Reference, *, horizon: int = 5,
                  law: LyapunovDesign | None = None, backend: str | QPBackend = "osqp",
                  settings: SQPSettings | None = None, formulation: str = DEFAULT_FORMULATION,
-                 hessian: str = "gauss-newton", neighbour_delay: int = 0,
+                 hessian: str = "gauss-newton", coordination: str | Coordination = "jacobi",
+                 passes: int = 1, tolerance: float | None = None, damping: float = 1.0,
+                 communication: Communication | None = None, diagnose_gap: bool = False,
                  parallel: bool = False, clock: str | Clock | None = None) -> None:
         super().__init__(vehicle, reference, horizon=horizon, law=law, backend=backend,
                          settings=settings, formulation=formulation, hessian=hessian,
-                         clock=clock, neighbour_delay=neighbour_delay)
+                         clock=clock, coordination=coordination, passes=passes,
+                         tolerance=tolerance, damping=damping, communication=communication,
+                         diagnose_gap=diagnose_gap)
         self.parallel = bool(parallel)
         if self.parallel and not isinstance(backend, str):
             raise InvalidParameterError(
@@ -454,59 +708,9 @@ class DMPC(_Distributed):
         if self.workers > 0:
             self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="sqpmpc-subproblem")
 
-    def assumed_forces(self, assumed: AssumedThrusts, sub_index: int) -> np.ndarray:
-        """tau_hat seen by one subsystem: (16), its neighbours' ``neighbour_delay`` steps late."""
-        if self.neighbour_delay == 0:
-            return assumed.current
-        tau = assumed.late_by(self.neighbour_delay).copy()
-        tau[:, sub_index] = assumed.current[:, sub_index]
-        return tau
-
-    def _coordinate(self, step: _Step) -> _Solved:
-        """Steps 3-4 of Algorithm 1: assumed trajectories, then the independent subproblems."""
-        x, x_ref, assumed, max_iter = step.x, step.x_ref, step.assumed, step.max_iter
-        jobs = []
-        shared = (self.vehicle.rollout(x, assumed.current) if self.neighbour_delay == 0
-                  else None)
-        for j, prob in enumerate(step.probs):
-            tau_hat = self.assumed_forces(assumed, j)
-            # Step 3: one assumed trajectory for all, or one each with late neighbours.
-            X_hat = shared if shared is not None else self.vehicle.rollout(x, tau_hat)
-            U0 = tau_hat[:, prob.sub.input:prob.sub.input + 1]
-            jobs.append(_Job(prob, x, x_ref, tau_hat, X_hat, None, None, U0, max_iter))
-        start = time.perf_counter()
-        outcomes = self._concurrently(jobs) if self._pool is not None else [
-            self._solve(job) for job in jobs]
-        section_ms = (time.perf_counter() - start) * 1e3
-        tau_star = np.empty_like(assumed.current)
-        subs, failures = [], []
-        for job, (F, elapsed, result) in zip(jobs, outcomes, strict=True):
-            i = job.prob.sub.input
-            reason = self._reason(result)
-            subs.append(self._stats(job.prob, result, elapsed, False, reason))
-            if F is None:  # keep the subsystem's own assumed thrust, (16)
-                failures.append(reason)
-                F = job.tau_hat[:, i]
-            tau_star[:, i] = F
-        return _Solved(tau_star, subs, failures, False, section_ms,
-                       tuple(job.X_hat for job in jobs))
-
-    def _concurrently(self, jobs: list[_Job]) -> list:
-        """Solve ``jobs`` on the calling thread and the workers, each job once, in any order."""
-        assert self._pool is not None
-        outcomes: list = [None] * len(jobs)
-        claims = itertools.count()  # next() on a count is atomic under the GIL
-
-        def drain() -> None:
-            while (i := next(claims)) < len(jobs):
-                outcomes[i] = self._solve(jobs[i])
-
-        futures = [self._pool.submit(drain) for _ in range(self.workers)]
-        drain()
-        for future in futures:
-            future.result()  # re-raises a worker's exception here
-        return outcomes
-
+    def _guess(self, step: _Step, i: int, view: np.ndarray) -> np.ndarray:
+        """Its own assumed thrust (16)."""
+        return view[:, i:i + 1]
 
 #: Contraction constraints of mDMPC and rDMPC: the paper's (18d)-(20d), or the
 #: sampled-data condition on V at the next instant (docs/engine.md, "Contraction").
@@ -544,6 +748,9 @@ class MDMPC(_Distributed):
                  law: LyapunovDesign, backend: str | QPBackend = "osqp",
                  settings: SQPSettings | None = None, formulation: str = DEFAULT_FORMULATION,
                  hessian: str = "gauss-newton", contraction: str = "sampled",
+                 coordination: str | Coordination = "gauss-seidel", passes: int = 1,
+                 tolerance: float | None = None, damping: float = 1.0,
+                 communication: Communication | None = None, diagnose_gap: bool = False,
                  clock: str | Clock | None = None) -> None:
         if contraction not in CONTRACTIONS:
             raise unknown_name("contraction form", contraction, CONTRACTIONS)
@@ -551,7 +758,14 @@ class MDMPC(_Distributed):
         self.lyapunov: LyapunovDesign = law  #: the auxiliary law of the contraction conditions
         super().__init__(vehicle, reference, horizon=horizon, law=law, backend=backend,
                          settings=settings, formulation=formulation, hessian=hessian,
-                         clock=clock)
+                         clock=clock, coordination=coordination, passes=passes,
+                         tolerance=tolerance, damping=damping, communication=communication,
+                         diagnose_gap=diagnose_gap)
+        if contraction == "paper" and self.coordination.parallel:
+            raise InvalidParameterError(
+                f"the paper's contraction (18d)-(20d) chains the subsystems in sequence, "
+                f"coordination {self.coordination.scheme!r} solves them at once; pass "
+                "coordination='gauss-seidel' or contraction='sampled'")
 
     def _terms(self, t: float, x: np.ndarray):
         """``(h, c or g, q)`` of this step: the law and its form's terms (q None: paper)."""
@@ -577,47 +791,46 @@ class MDMPC(_Distributed):
         return lower, upper, relaxed, (lower, upper, relaxed)
 
     def _coordinate(self, step: _Step) -> _Solved:
-        """Steps 3-5 of Algorithm 2: the subproblems in sequence, each solution passed on.
+        """Steps 3-5 of Algorithm 2: the passes, each solution passed on (Gauss-Seidel).
 
         At the step's deadline (rDMPC) the subproblems left keep their feasible start.
         """
-        x, x_ref, deadline = step.x, step.x_ref, step.deadline
-        horizon = step.times.size - 1
-        h, c, q = self._terms(step.t, x)
-        tau_d = self.reference.forces(step.times[:-1])
-        tau_hat = step.assumed.current.copy()
-        first = h.copy()  # first inputs: solved ones replace h as the sequence advances
+        self._now = (*self._terms(step.t, step.x), self.reference.forces(step.times[:-1]))
+        return super()._coordinate(step)
+
+    def _first(self, step: _Step) -> np.ndarray:
+        """h: solved first inputs replace it as the sequence advances."""
+        return self._now[0].copy()
+
+    def _guess(self, step: _Step, i: int, view: np.ndarray) -> np.ndarray:
+        """The assumed thrust with h_i first, feasible by Theorem 1."""
         limit = self.vehicle.force_limit
-        subs, failures, any_relaxed = [], [], False
-        states, contraction = [], []
-        start = time.perf_counter()
-        for prob in step.probs:
-            i = prob.sub.input
-            U0 = tau_hat[:, i:i + 1].copy()
-            U0[0, 0] = min(max(float(h[i]), -limit), limit)  # feasible by Theorem 1
-            lower, upper, relaxed, record = self._first_input_box(i, h, c, q, first)
-            lb, ub = np.full((horizon, 1), -limit), np.full((horizon, 1), limit)
-            lb[0, 0], ub[0, 0] = lower, upper
-            any_relaxed |= relaxed
-            contraction.append(record)
-            if deadline.passed():  # the feasible start, unsolved
-                F, elapsed, result, reason = None, 0.0, None, Fallback.DEADLINE
-            else:
-                X_hat = self.vehicle.rollout(x, tau_hat)
-                states.append(X_hat)
-                F, elapsed, result = self._solve(_Job(prob, x, x_ref, tau_hat, X_hat,
-                                                      tau_d[:, i:i + 1], (lb, ub), U0,
-                                                      step.max_iter), deadline.in_solve())
-                deadline.count(result)
-                reason = self._reason(result)
-            subs.append(self._stats(prob, result, elapsed, relaxed, reason))
-            if F is None:
-                failures.append(reason)
-                F = np.clip(U0[:, 0], -limit, limit)
-            tau_hat[:, i] = F
-            first[i] = F[0]
-        return _Solved(tau_hat, subs, failures, any_relaxed,
-                       (time.perf_counter() - start) * 1e3, tuple(states), tuple(contraction))
+        U0 = view[:, i:i + 1].copy()
+        U0[0, 0] = min(max(float(self._now[0][i]), -limit), limit)
+        return U0
+
+    def _reference_input(self, step: _Step, i: int) -> np.ndarray:
+        """F_d of (18a)-(20a)."""
+        return self._now[3][:, i:i + 1]
+
+    def reference_forces(self, times) -> np.ndarray:
+        """F_d over the horizon, the reference input of (18a)-(20a)."""
+        return self.reference.forces(times[:-1])
+
+    def _box(self, step: _Step, i: int, first: np.ndarray | None):
+        """The box with the contraction interval on F(0)."""
+        assert first is not None  # mDMPC's sequence of first inputs
+        h, c, q, _ = self._now
+        horizon = step.times.size - 1
+        limit = self.vehicle.force_limit
+        lower, upper, relaxed, record = self._first_input_box(i, h, c, q, first)
+        lb, ub = np.full((horizon, 1), -limit), np.full((horizon, 1), limit)
+        lb[0, 0], ub[0, 0] = lower, upper
+        return (lb, ub), relaxed, record
+
+    def _unsolved(self, U0: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """The feasible start: h_i first, then the assumed thrust."""
+        return np.clip(U0[:, 0], -self.vehicle.force_limit, self.vehicle.force_limit)
 
     def contracts(self, t: float, x: np.ndarray, tau0: np.ndarray) -> bool:
         """Whether the first generalized thrust ``tau0`` meets this form's condition at x."""
@@ -702,7 +915,11 @@ class RDMPC(MDMPC):
                  t_max: float = 0.1, i_max: int = 500, alpha: float = 0.5,
                  delta_i1: int = 10, delta_i2: int = 10, adapt_horizon: bool = False,
                  min_horizon: int = 1, clock: str | Clock = "cost", apply_late: bool = False,
-                 stop_at_deadline: bool = True, deadline_fraction: float = 0.5) -> None:
+                 stop_at_deadline: bool = True, deadline_fraction: float = 0.5,
+                 coordination: str | Coordination = "gauss-seidel", passes: int = 1,
+                 tolerance: float | None = None, damping: float = 1.0,
+                 communication: Communication | None = None,
+                 diagnose_gap: bool = False) -> None:
         self.t_max = positive_float(t_max, "t_max (s)")
         self.i_max_initial = positive_int(i_max, "initial i_SQP,max")
         self.i_max = self.i_max_initial
@@ -713,7 +930,9 @@ class RDMPC(MDMPC):
         self.deadline_fraction = float(deadline_fraction)
         super().__init__(vehicle, reference, law=law, horizon=horizon, backend=backend,
                          settings=settings, formulation=formulation, hessian=hessian,
-                         contraction=contraction, clock=clock)
+                         contraction=contraction, clock=clock, coordination=coordination,
+                         passes=passes, tolerance=tolerance, damping=damping,
+                         communication=communication, diagnose_gap=diagnose_gap)
         if not 0.0 <= alpha < 1.0:
             raise InvalidParameterError(f"alpha must be in [0, 1), got {alpha!r}")
         self.alpha = float(alpha)
