@@ -210,6 +210,7 @@ def summarize(result: SimulationResult) -> dict:
     for key in sorted({k for s in result.stats for k in s.extra}):
         values = np.array([s.extra.get(key, np.nan) for s in result.stats])
         summary[f"{key}_mean"] = float(np.nanmean(values))
+        summary[f"{key}_median"] = float(np.nanmedian(values))
         summary[f"{key}_max"] = float(np.nanmax(values))
         summary[f"{key}_min"] = float(np.nanmin(values))
     return summary

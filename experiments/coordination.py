@@ -1,0 +1,175 @@
+"""The coordination study: each scheme's tracking, its gap to the centralized optimum, its cost.
+
+``python -m experiments.coordination`` runs DMPC closed loops (:class:`~experiments.runs.
+RunConfig`, 300 steps, ``--diagnose-gap``) over the points of :data:`GRID` and prints the
+table of docs/distributed.md, "Coordination": per case, N, scheme, passes and loss, the
+last-10 s mean position error (m), the relative cost gap to the centralized optimum and
+|F(0) - F*(0)| (N) per step (median and maximum), the SQP iterations per subproblem solve,
+the steps that fell back to the safe command, the communication rounds per step, and the
+ideal-parallel time per update (ms, the only timing column). NMPC at the same N is the
+reference of the tracking goal.
+
+``--quick`` runs two short loops (Case I, N = 5, 20 steps), what
+``tests/test_coordination_study.py`` checks. ``--out FILE`` appends each row to a JSON-lines
+file as it finishes; ``--table FILE`` prints the table of such a file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .results import summarize
+from .runs import RunConfig, run
+
+CASES = ("sine", "eight")
+#: (label, coordination, damping): the schemes of the study
+SCHEMES = (("jacobi", "jacobi", 1.0), ("gauss-seidel", "gauss-seidel", 1.0),
+           ("sensitivity w=0.5", "sensitivity", 0.5),
+           ("sensitivity-GS w=0.5", "sensitivity-gauss-seidel", 0.5))
+HORIZONS = (5, 10, 20, 40)
+PASSES = (1, 2, 3, 5)
+LOSSES = (0.0, 0.05, 0.2)
+STEPS = 300
+
+
+@dataclass(frozen=True)
+class Point:
+    """One closed loop of the study."""
+
+    case: str
+    horizon: int
+    scheme: str  #: a label of :data:`SCHEMES`, or "nmpc"
+    passes: int = 1
+    loss: float = 0.0
+    steps: int = STEPS
+
+    def config(self) -> RunConfig:
+        """The run of this point."""
+        if self.scheme == "nmpc":
+            return RunConfig(controller="nmpc", trajectory=self.case, horizon=self.horizon,
+                             steps=self.steps)
+        _, coordination, damping = next(s for s in SCHEMES if s[0] == self.scheme)
+        return RunConfig(controller="dmpc", trajectory=self.case, horizon=self.horizon,
+                         steps=self.steps, coordination=coordination, passes=self.passes,
+                         damping=damping, loss=self.loss, diagnose_gap=True)
+
+
+@dataclass(frozen=True)
+class Row:
+    """What one point's closed loop gave."""
+
+    point: Point
+    error_m: float  #: mean position error over the last 10 s (or the whole run if shorter)
+    gap_median: float  #: relative cost gap per step, median (NaN for NMPC)
+    gap_max: float
+    first_gap_median_N: float  #: max_i |F_i(0) - F_i*(0)| per step, median (N)
+    first_gap_max_N: float
+    sqp_per_solve: float  #: SQP iterations per subproblem solve
+    fallback_steps: int  #: steps that applied the safe command
+    rounds_per_step: float  #: communication rounds per step, median
+    ideal_parallel_wall_ms: float  #: median ideal-parallel time per update (timing only)
+
+
+def _extra(stats, key: str) -> np.ndarray:
+    values = [s.extra[key] for s in stats[1:] if key in s.extra]
+    return np.asarray(values, dtype=float) if values else np.full(1, math.nan)
+
+
+def measure(point: Point) -> Row:
+    """Run ``point`` and reduce it to a :class:`Row` (updates 2..K; step 1 solves (7))."""
+    result = run(point.config())
+    summary = summarize(result)
+    stats = result.stats
+    gap, first = _extra(stats, "gap_cost_rel"), _extra(stats, "gap_first_input")
+    solves = sum(len(s.subproblems) for s in stats[1:])
+    sqp = sum(s.sqp_iter for s in stats[1:])
+    fallbacks = sum(summary["fallbacks"].values())
+    return Row(point, float(summary["mean_position_error_final_window"]),
+               float(np.nanmedian(gap)), float(np.nanmax(gap)), float(np.nanmedian(first)),
+               float(np.nanmax(first)), sqp / max(solves, 1), int(fallbacks),
+               float(np.nanmedian(_extra(stats, "communication_rounds"))),
+               float(np.nanmedian(_extra(stats, "ideal_parallel_wall_ms"))))
+
+
+def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES) -> list[Point]:
+    """NMPC at each (case, N), then every scheme, pass count and loss."""
+    points = [Point(c, N, "nmpc") for c in cases for N in horizons]
+    points += [Point(c, N, label, P, p) for c in cases for N in horizons
+               for label, _, _ in SCHEMES for P in passes for p in losses]
+    return points
+
+
+def quick() -> list[Row]:
+    """Two short loops: the sensitivity scheme with and without loss, Case I, N = 5."""
+    return [measure(Point("sine", 5, "sensitivity-GS w=0.5", 2, loss, steps=20))
+            for loss in (0.0, 0.2)]
+
+
+def _cell(value: float, form: str) -> str:
+    return "-" if not np.isfinite(value) else format(value, form)
+
+
+def table(rows: list[Row]) -> str:
+    """The markdown table of ``rows``."""
+    lines = ["| case | N | scheme | P | loss | err (m) | gap med | gap max | dF0 med (N) "
+             "| dF0 max (N) | SQP/solve | fallbacks | rounds | ideal-par ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        p = r.point
+        lines.append(
+            f"| {p.case} | {p.horizon} | {p.scheme} | {p.passes} | {p.loss:g} "
+            f"| {r.error_m:.3g} | {_cell(r.gap_median, '.2e')} | {_cell(r.gap_max, '.2e')} "
+            f"| {_cell(r.first_gap_median_N, '.3g')} | {_cell(r.first_gap_max_N, '.3g')} "
+            f"| {r.sqp_per_solve:.2f} | {r.fallback_steps} | {_cell(r.rounds_per_step, 'g')} "
+            f"| {_cell(r.ideal_parallel_wall_ms, '.1f')} |")
+    return "\n".join(lines)
+
+
+def read_rows(path: Path) -> list[Row]:
+    """The rows of a JSON-lines file written by ``--out``."""
+    rows = []
+    for line in Path(path).read_text().splitlines():
+        data = json.loads(line)
+        rows.append(Row(Point(**data.pop("point")), **data))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the study (or ``--quick``) and print its table."""
+    parser = argparse.ArgumentParser(prog="python -m experiments.coordination",
+                                     description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="two short loops")
+    parser.add_argument("--out", type=Path, help="append each row to this JSON-lines file")
+    parser.add_argument("--table", type=Path, help="print the table of a JSON-lines file")
+    parser.add_argument("--cases", default=",".join(CASES))
+    parser.add_argument("--horizons", default=",".join(map(str, HORIZONS)))
+    parser.add_argument("--passes", default=",".join(map(str, PASSES)))
+    parser.add_argument("--losses", default=",".join(map(str, LOSSES)))
+    args = parser.parse_args(argv)
+    if args.table:
+        print(table(read_rows(args.table)))
+        return
+    if args.quick:
+        print(table(quick()))
+        return
+    points = grid(args.cases.split(","), [int(v) for v in args.horizons.split(",")],
+                  [int(v) for v in args.passes.split(",")],
+                  [float(v) for v in args.losses.split(",")])
+    rows = []
+    for point in points:
+        row = measure(point)
+        rows.append(row)
+        if args.out:
+            with open(args.out, "a") as out:
+                out.write(json.dumps(asdict(row)) + "\n")
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
