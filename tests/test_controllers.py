@@ -691,8 +691,8 @@ def test_a_subproblem_solved_alone_is_the_one_a_dmpc_step_solves():
     for ctrl in (stepping, alone):  # one history, so one warm start each
         ctrl.command(0.0, x)
     x_ref = reference.states(0.1 + np.arange(6) * vehicle.dt, x)
-    forces = [alone.solve_subproblem(prob, x, x_ref, alone.assumed_forces(alone.assumed, j))
-              for j, prob in enumerate(alone.problems(5))]
+    forces = [alone.solve_subproblem(prob, x, x_ref, alone.assumed.current)
+              for prob in alone.problems(5)]
     stepping.command(0.1, x)
     np.testing.assert_allclose(np.column_stack(forces), stepping.last_step.solution, rtol=0,
                                atol=1e-12)

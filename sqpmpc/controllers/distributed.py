@@ -548,7 +548,8 @@ class _Distributed(ABC):
     def _plan(self, t, x, horizon, max_iter, deadline: StepDeadline) -> _Draft:
         """Steps 2-5: the subproblems, the command, the next assumed thrusts."""
         start = time.perf_counter()
-        fresh = self.assumed is None
+        # an assumed plan set from outside, before any step, is the network's initial plan
+        fresh = self.assumed is None or not self.network.started
         if self.assumed is None:
             self.assumed = self._initialize(t, x, horizon)
         elif self.assumed.current.shape[0] != horizon:
