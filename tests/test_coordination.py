@@ -18,6 +18,7 @@ from models.falcon import Backstepping, FalconReference, FalconVehicle
 from models.trajectories import Sinusoid
 from sqpmpc import SQPSettings
 from sqpmpc.controllers import DMPC, MDMPC
+from sqpmpc.controllers.communication import Communication
 from sqpmpc.controllers.coordination import (
     CentralizedCost,
     Coordination,
@@ -222,6 +223,23 @@ def test_the_gaps_centralized_optimum_is_scipys():
         J = cost_grad(dmpc.last_step.solution.ravel())[0]
         assert stats.extra["gap_cost_rel"] == pytest.approx((J - best.fun) / best.fun,
                                                             rel=1e-3, abs=1e-8)
+
+
+@pytest.mark.parametrize("scheme", ["jacobi", "sensitivity", "gauss-seidel"])
+def test_mdmpcs_contraction_holds_on_every_unrelaxed_step_under_loss(scheme):
+    vehicle, reference, law = setting()
+    ctrl = MDMPC(vehicle, reference, law=law, horizon=5, coordination=scheme, passes=2,
+                 damping=0.5 if scheme == "sensitivity" else 1.0,
+                 communication=Communication(loss=0.2, seed=3))
+    x, checked = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), 0
+    for k in range(15):
+        t = k * vehicle.dt
+        cmd = ctrl.command(t, x)
+        if str(cmd.stats.status) == "ok":
+            assert ctrl.contracts(t, x, cmd.tau), k
+            checked += 1
+        x = vehicle.step(x, cmd.tau)
+    assert checked >= 10 and ctrl.network.lost > 0
 
 
 def test_the_paper_contraction_needs_the_sequence_and_bad_coordination_is_refused():

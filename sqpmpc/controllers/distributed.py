@@ -398,8 +398,8 @@ class _Distributed(ABC):
                 log.failures.append(reason)
             F = self._unsolved(U0, log.plan[:, i]) if p == 0 else log.plan[:, i]
         w = self.coordination.damping
-        if w != 1.0:
-            F = log.plan[:, i] + w * (F - log.plan[:, i])
+        if w != 1.0:  # from the guess: mDMPC's meets its contraction, so the blend does
+            F = U0[:, 0] + w * (F - U0[:, 0])
         log.plan[:, i] = F
         if log.first is not None:
             log.first[i] = F[0]
