@@ -23,7 +23,6 @@ DESCRIPTION = (
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     from experiments.runs import DISTURBANCES, RunConfig
     from sqpmpc.controllers import CONTROLLERS
-    from sqpmpc.controllers.coordination import COORDINATIONS
     from sqpmpc.controllers.distributed import CONTRACTIONS
     from sqpmpc.iteration_qp import FORMULATIONS
     from sqpmpc.sqp import HESSIANS
@@ -48,31 +47,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--initial-state", type=vector(6, "--initial-state x,y,psi,u,v,r"),
                    default=d.initial_state, help="x,y,psi,u,v,r (default: 0.5,0,0,0,0,0)")
     p.add_argument("--backend", default=d.backend, help="QP backend (default: native osqp)")
-    p.add_argument("--coordination", default=d.coordination, choices=COORDINATIONS,
-                   help="how a step's subproblems are coordinated: jacobi (Algorithm 1), "
-                        "gauss-seidel (Algorithm 2's order) or sensitivity (each cost gains "
-                        "the others' sensitivities; docs/coordination.md) (default: dmpc "
-                        "jacobi, mdmpc/rdmpc gauss-seidel)")
-    p.add_argument("--passes", type=int, default=d.passes, metavar="P",
-                   help="coordination passes per sampling instant (default: %(default)s)")
-    p.add_argument("--coordination-tolerance", type=float, default=d.coordination_tolerance,
-                   metavar="N", help="stop the passes once no force moves more than this (N)")
-    p.add_argument("--damping", type=float, default=d.damping, metavar="W",
-                   help="each pass moves the plan by W of the way to its solutions, in (0, 1] "
-                        "(default: %(default)s)")
-    p.add_argument("--latency", type=int, default=d.latency, metavar="K",
-                   help="the neighbours' plans arrive K sampling periods late "
-                        "(Figs 11-12: 1; default: %(default)s)")
-    p.add_argument("--jitter", type=int, default=d.jitter, metavar="J",
-                   help="each plan takes up to J further sampling periods, drawn uniformly")
-    p.add_argument("--loss", type=float, default=d.loss, metavar="P",
-                   help="the probability that a plan does not arrive (0.2 = 20%%); the receiver "
-                        "keeps its shifted copy, as (16)")
-    p.add_argument("--loss-seed", type=int, default=d.loss_seed,
-                   help="seed of the network's draws of jitter and loss")
-    p.add_argument("--diagnose-gap", action="store_true",
-                   help="each step also solves the centralized problem to tight tolerance and "
-                        "records the relative cost gap and |F(0) - F*(0)| (docs/coordination.md)")
+    _add_coordination_options(p, d)
     p.add_argument("--time-budget", type=float, default=d.time_budget,
                    help="rDMPC t_max in seconds (default: 0.1)")
     p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
@@ -108,6 +83,37 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     for action in p._actions:  # the help says which controllers read an option
         if action.dest in APPLIES_TO and action.help:
             action.help += f" [{', '.join(APPLIES_TO[action.dest])} only]"
+
+
+def _add_coordination_options(p: argparse.ArgumentParser, d) -> None:
+    """The distributed controllers' coordination, network and gap (docs/coordination.md)."""
+    from sqpmpc.controllers.coordination import COORDINATIONS
+
+    p.add_argument("--coordination", default=d.coordination, choices=COORDINATIONS,
+                   help="how a step's subproblems are coordinated: jacobi (Algorithm 1), "
+                        "gauss-seidel (Algorithm 2's order) or sensitivity (each cost gains "
+                        "the others' sensitivities; docs/coordination.md) (default: dmpc "
+                        "jacobi, mdmpc/rdmpc gauss-seidel)")
+    p.add_argument("--passes", type=int, default=d.passes, metavar="P",
+                   help="coordination passes per sampling instant (default: %(default)s)")
+    p.add_argument("--coordination-tolerance", type=float, default=d.coordination_tolerance,
+                   metavar="N", help="stop the passes once no force moves more than this (N)")
+    p.add_argument("--damping", type=float, default=d.damping, metavar="W",
+                   help="each pass moves the plan by W of the way to its solutions, in (0, 1] "
+                        "(default: %(default)s)")
+    p.add_argument("--latency", type=int, default=d.latency, metavar="K",
+                   help="the neighbours' plans arrive K sampling periods late "
+                        "(Figs 11-12: 1; default: %(default)s)")
+    p.add_argument("--jitter", type=int, default=d.jitter, metavar="J",
+                   help="each plan takes up to J further sampling periods, drawn uniformly")
+    p.add_argument("--loss", type=float, default=d.loss, metavar="P",
+                   help="the probability that a plan does not arrive (0.2 = 20%%); the receiver "
+                        "keeps its shifted copy, as (16)")
+    p.add_argument("--loss-seed", type=int, default=d.loss_seed,
+                   help="seed of the network's draws of jitter and loss")
+    p.add_argument("--diagnose-gap", action="store_true",
+                   help="each step also solves the centralized problem to tight tolerance and "
+                        "records the relative cost gap and |F(0) - F*(0)| (docs/coordination.md)")
 
 
 def _add_clock_option(p: argparse.ArgumentParser, default: str) -> None:
