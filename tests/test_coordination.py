@@ -252,3 +252,21 @@ def test_the_paper_contraction_needs_the_sequence_and_bad_coordination_is_refuse
         Coordination("jacobi", damping=0.0)
     with pytest.raises(InvalidParameterError, match="passes"):
         Coordination("jacobi", passes=0)
+
+
+def test_latency_one_reproduces_the_delayed_neighbours_of_figs_11_12_bit_for_bit():
+    """Against DMPC(neighbour_delay=1) of the code before the network (commit c1cb679).
+
+    tests/data/dmpc_latency1_before_network.npz holds the first 60 steps of both cases,
+    written by that commit's ``run(RunConfig(controller="dmpc", trajectory=case,
+    neighbour_delay=1))``; the full 300 steps were compared too, equal bit for bit.
+    """
+    from pathlib import Path
+
+    from experiments.runs import RunConfig, run
+
+    stored = np.load(Path(__file__).parent / "data" / "dmpc_latency1_before_network.npz")
+    for case in ("sine", "eight"):
+        result = run(RunConfig(controller="dmpc", trajectory=case, latency=1, steps=60))
+        np.testing.assert_array_equal(result.x, stored[f"{case}_x"])
+        np.testing.assert_array_equal(result.tau, stored[f"{case}_tau"])
