@@ -76,6 +76,17 @@ class Row:
     ideal_parallel_wall_ms: float  #: median ideal-parallel time per update (timing only)
 
 
+def _median(values: np.ndarray) -> float:
+    """The median of the finite values, NaN if none (NMPC records no gap)."""
+    finite = values[np.isfinite(values)]
+    return float(np.median(finite)) if finite.size else math.nan
+
+
+def _max(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.max(finite)) if finite.size else math.nan
+
+
 def _extra(stats, key: str) -> np.ndarray:
     values = [s.extra[key] for s in stats[1:] if key in s.extra]
     return np.asarray(values, dtype=float) if values else np.full(1, math.nan)
@@ -91,10 +102,9 @@ def measure(point: Point) -> Row:
     sqp = sum(s.sqp_iter for s in stats[1:])
     fallbacks = sum(summary["fallbacks"].values())
     return Row(point, float(summary["mean_position_error_final_window"]),
-               float(np.nanmedian(gap)), float(np.nanmax(gap)), float(np.nanmedian(first)),
-               float(np.nanmax(first)), sqp / max(solves, 1), int(fallbacks),
-               float(np.nanmedian(_extra(stats, "communication_rounds"))),
-               float(np.nanmedian(_extra(stats, "ideal_parallel_wall_ms"))))
+               _median(gap), _max(gap), _median(first), _max(first), sqp / max(solves, 1),
+               int(fallbacks), _median(_extra(stats, "communication_rounds")),
+               _median(_extra(stats, "ideal_parallel_wall_ms")))
 
 
 def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES) -> list[Point]:
