@@ -11,7 +11,8 @@ reference of the tracking goal.
 
 ``--quick`` runs two short loops (Case I, N = 5, 20 steps), what
 ``tests/test_coordination_study.py`` checks. ``--out FILE`` appends each row to a JSON-lines
-file as it finishes; ``--table FILE`` prints the table of such a file.
+file as it finishes; ``--table FILE`` prints the table of such a file, and ``--figure
+PNG`` with it draws the median gap against N per scheme.
 """
 
 from __future__ import annotations
@@ -150,6 +151,35 @@ def read_rows(path: Path) -> list[Row]:
     return rows
 
 
+def figure(rows: list[Row], path: Path) -> None:
+    """Median gap per step against N, one line per scheme and pass count, loss 0, per case."""
+    from .plotting import plt, save_figure
+
+    cases = [c for c in CASES if any(r.point.case == c for r in rows)]
+    keys = sorted({(r.point.scheme, r.point.passes) for r in rows if r.point.scheme != "nmpc"})
+    colours = {key: f"C{i}" for i, key in enumerate(keys)}
+    fig, axes = plt.subplots(1, len(cases), figsize=(5.0 * len(cases), 3.8), squeeze=False)
+    for ax, case in zip(axes[0], cases, strict=True):
+        lines: dict[tuple[str, int], list[tuple[int, float]]] = {}
+        for r in rows:
+            p = r.point
+            if p.case == case and p.scheme != "nmpc" and p.loss == 0.0:
+                lines.setdefault((p.scheme, p.passes), []).append((p.horizon, r.gap_median))
+        for (scheme, passes), points in sorted(lines.items()):
+            points.sort()
+            ax.plot([n for n, _ in points], [g for _, g in points], marker="o",
+                    color=colours[scheme, passes], label=f"{scheme}, P = {passes}")
+        ax.axhline(1e-3, color="grey", linestyle=":", label="goal 1e-3")
+        ax.set_xticks(HORIZONS[1:])
+        ax.set(xlim=(5, 45), yscale="log", xlabel="horizon N",
+               ylabel="median relative cost gap per step",
+               title=f"{case}: gap to the centralized optimum")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, Path(path).with_suffix(""))
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the study (or ``--quick``) and print its table."""
     parser = argparse.ArgumentParser(prog="python -m experiments.coordination",
@@ -157,13 +187,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="two short loops")
     parser.add_argument("--out", type=Path, help="append each row to this JSON-lines file")
     parser.add_argument("--table", type=Path, help="print the table of a JSON-lines file")
+    parser.add_argument("--figure", type=Path,
+                        help="with --table: also draw the gap figure into this PNG")
     parser.add_argument("--cases", default=",".join(CASES))
     parser.add_argument("--horizons", default=",".join(map(str, HORIZONS)))
     parser.add_argument("--passes", default=",".join(map(str, PASSES)))
     parser.add_argument("--losses", default=",".join(map(str, LOSSES)))
     args = parser.parse_args(argv)
     if args.table:
-        print(table(read_rows(args.table)))
+        rows = read_rows(args.table)
+        print(table(rows))
+        if args.figure:
+            figure(rows, args.figure)
         return
     if args.quick:
         print(table(quick()))
