@@ -95,10 +95,14 @@ class Network:
         return lost
 
     def start(self, tau: np.ndarray) -> None:
-        """Step 1: every receiver holds the initial plan ``tau``, as if sent the step before."""
+        """Step 1: every receiver holds the initial plan ``tau``, meant for this step.
+
+        It is step 1's centralized solution, aligned for this step, so a receiver reads it
+        unshifted however late the links are; the plans of later steps age as they travel.
+        """
         self.in_flight.clear()
         for j, i in self._pairs():
-            self.copies[j, i] = _Copy(tau[:, self.inputs[i]].copy(), self.step - 1)
+            self.copies[j, i] = _Copy(tau[:, self.inputs[i]].copy(), self.step)
         self.send(tau, self.step)
 
     def send(self, tau: np.ndarray, step: int) -> None:

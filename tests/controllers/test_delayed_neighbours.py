@@ -14,6 +14,7 @@ import pytest
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
 from sqpmpc.controllers import DMPC
+from sqpmpc.controllers.communication import Communication
 
 STEPS = 6
 
@@ -29,7 +30,7 @@ def _recorded_run(delayed: bool):
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
     ctrl = DMPC(vehicle, reference, horizon=5, law=Backstepping(reference),
-                neighbour_delay=int(delayed))
+                communication=Communication(latency=int(delayed)))
     seen, initial = [], []
     solve, initialize = ctrl._solve, ctrl._initialize
 

@@ -18,6 +18,7 @@ from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, 
 from models.trajectories import trajectory_by_name
 from sqpmpc import SQPSettings, SQPSolver
 from sqpmpc.controllers import DMPC, MDMPC, NMPC, RDMPC
+from sqpmpc.controllers.communication import Communication
 from sqpmpc.controllers.distributed import StepRecord
 from sqpmpc.errors import InvalidParameterError
 from sqpmpc.simulation import simulate
@@ -91,7 +92,8 @@ VARIANTS = {
     "nmpc-exact": lambda v, r, law: NMPC(v, r, horizon=5, law=law, hessian="exact"),
     "nmpc-clarabel": lambda v, r, law: NMPC(v, r, horizon=5, law=law, backend="clarabel"),
     "dmpc": lambda v, r, law: DMPC(v, r, horizon=5, law=law),
-    "dmpc-delayed": lambda v, r, law: DMPC(v, r, horizon=5, law=law, neighbour_delay=1),
+    "dmpc-delayed": lambda v, r, law: DMPC(v, r, horizon=5, law=law,
+                                                  communication=Communication(latency=1)),
     "dmpc-parallel": lambda v, r, law: DMPC(v, r, horizon=5, law=law, parallel=True),
     "mdmpc": lambda v, r, law: MDMPC(v, r, horizon=5, law=law),
     "mdmpc-paper": lambda v, r, law: MDMPC(v, r, horizon=5, law=law, contraction="paper"),

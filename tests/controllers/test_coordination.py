@@ -27,7 +27,7 @@ from sqpmpc.controllers.coordination import (
     subsystem_gradient,
 )
 from sqpmpc.errors import InvalidParameterError, UnknownNameError
-from tests import oracle_subproblems as o
+from tests.controllers import oracle_subproblems as o
 
 #: Largest centralized KKT stationarity residual at the sensitivity scheme's fixed point
 #: (cost units per N: the cost is ~1e3, its gradient at F = 0 ~1e2). Issue 30's goal is
@@ -255,17 +255,18 @@ def test_the_paper_contraction_needs_the_sequence_and_bad_coordination_is_refuse
 
 
 def test_latency_one_reproduces_the_delayed_neighbours_of_figs_11_12_bit_for_bit():
-    """Against DMPC(neighbour_delay=1) of the code before the network (commit c1cb679).
+    """Against DMPC(neighbour_delay=1), the mechanism the network replaced, written apart.
 
     tests/data/dmpc_latency1_before_network.npz holds the first 60 steps of both cases,
-    written by that commit's ``run(RunConfig(controller="dmpc", trajectory=case,
-    neighbour_delay=1))``; the full 300 steps were compared too, equal bit for bit.
+    written by ``run(RunConfig(controller="dmpc", trajectory=case, neighbour_delay=1,
+    steps=60))`` at commit 78fa7e7 (c1cb679 with the step-1 alignment fix: at the first
+    step the neighbours read step 1's centralized plan unshifted).
     """
     from pathlib import Path
 
     from experiments.runs import RunConfig, run
 
-    stored = np.load(Path(__file__).parent / "data" / "dmpc_latency1_before_network.npz")
+    stored = np.load(Path(__file__).parents[1] / "data" / "dmpc_latency1_before_network.npz")
     for case in ("sine", "eight"):
         result = run(RunConfig(controller="dmpc", trajectory=case, latency=1, steps=60))
         np.testing.assert_array_equal(result.x, stored[f"{case}_x"])
