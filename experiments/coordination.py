@@ -10,8 +10,8 @@ ideal-parallel time per update (ms, the only timing column). NMPC at the same N 
 reference of the tracking goal.
 
 ``--quick`` runs two short loops (Case I, N = 5, 20 steps), what
-``tests/experiments/test_coordination_study.py`` checks. ``--out FILE`` appends each row to a JSON-lines
-file as it finishes; ``--table FILE`` prints the table of such a file, and ``--figure
+``tests/experiments/test_coordination_study.py`` checks. ``--out FILE`` appends each row to a
+JSON-lines file as it finishes; ``--table FILE`` prints the table of such a file, and ``--figure
 PNG`` with it draws the median gap against N per scheme.
 """
 
