@@ -142,7 +142,7 @@ def test_a_dmpc_step_that_falls_back_to_a_law_beyond_the_limit_keeps_the_larger_
     reference, law, auxiliary = case_one
     ctrl = DMPC(VEHICLE, reference, horizon=5, law=law)
     stale = np.full((5, 3), 2.0 * FORCE_LIMIT)  # beyond the box: _keep refuses it
-    ctrl.assumed = AssumedThrusts(stale, stale.copy())
+    ctrl.assumed = AssumedThrusts(stale)
     first = _patched(ctrl, surge)
     cmd = ctrl.command(0.0, FAR)
     computed = B_PINV @ np.array([first[0], first[1], first[2]])

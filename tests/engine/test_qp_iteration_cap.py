@@ -41,7 +41,7 @@ def test_a_qp_stopped_at_its_cap_says_so_and_is_a_step_unless_active_set(name):
     assert solution.iterations == CAP
     if name == "daqp":
         assert solution.status is QPStatus.FAILED and solution.x is None
-        assert solution.message == "daqp: exit flag -4"  # EXIT_ITERLIMIT
+        assert solution.message == "daqp: exit flag -4 (iteration limit)"  # EXIT_ITERLIMIT
         return
     assert solution.status is QPStatus.INACCURATE and solution.status.usable
     assert solution.x is not None and np.isfinite(solution.x).all()
@@ -90,5 +90,5 @@ def test_an_sqp_on_capped_daqp_qps_is_a_failed_qp_at_its_initial_guess():
     ocp, x0, x_ref = falcon_instance()
     result = SQPSolver(ocp, CAPPED["daqp"](), SQPSettings(warn=False)).solve(x0, x_ref)
     assert result.status is SQPStatus.QP_FAILED
-    assert result.message == "QP 1 failed: daqp: exit flag -4"
+    assert result.message == "QP 1 failed: daqp: exit flag -4 (iteration limit)"
     np.testing.assert_array_equal(result.U, np.zeros((5, 4)))
