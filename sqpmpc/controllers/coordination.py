@@ -140,6 +140,11 @@ class CentralizedCost:
         return adjoint_gradient(X, A, B, F, x_ref, self._u_ref(F, u_ref), self.W,
                                 self.r_weight)
 
+    def reset(self) -> None:
+        """Forget the tight solver's warm start (a controller's reset)."""
+        if self._solver is not None:
+            self._solver.reset()
+
     def optimum(self, x0, x_ref, u_ref, U0, backend="osqp", lower=None, upper=None):
         """F* (N, n_force) of this problem at x0 to tight tolerance, and its SQP result.
 

@@ -12,7 +12,7 @@ import os
 import time
 from abc import ABC, abstractmethod
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -280,6 +280,8 @@ class _Distributed(ABC):
         self.assumed = None
         self.network.reset()
         self._optimum = None
+        for central in self._central.values():
+            central.reset()
         self.last_step = StepRecord()
         for problems in self._problems.values():
             for prob in problems:
@@ -530,7 +532,7 @@ class _Distributed(ABC):
         best, best_cost = None, np.inf
         for U0 in starts:
             F, _ = central.optimum(x, x_ref, u_ref, U0, self.backend
-                                   if isinstance(self.backend, str) else "osqp")
+                                   if isinstance(self.backend, str) else self.backend.name)
             cost = central.value(x, F, x_ref, u_ref)
             if np.isfinite(cost) and cost < best_cost:
                 best, best_cost = F, cost
@@ -1019,5 +1021,6 @@ class RDMPC(MDMPC):
         thrusts = self._keep(ready) if contracts else None
         if thrusts is None:  # the late solution, shifted, stays the next assumed trajectory
             thrusts = self.safe.auxiliary(t, x)
+        self.last_step = replace(self.last_step, solution=None)  # tau* was not applied
         return late._replace(thrusts=thrusts, forces=None, computed=None,
                              status=fallback(Fallback.TIME_BUDGET))

@@ -192,7 +192,7 @@ class NMPC:
             return Fallback.BACKEND_ERROR
         if not result.status.usable:
             return Fallback.of(result.status)
-        if not np.isfinite(result.U[0]).all():
+        if not np.isfinite(result.U).all():  # the whole plan: it is the next warm start
             return Fallback.NUMERICAL_ERROR
         return None if self.safe.valid(result.U[0]) else Fallback.THRUST_LIMIT
 

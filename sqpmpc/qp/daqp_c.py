@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from ..ccall import c_function
-from .daqp_native import DAQP_INFINITY
+from .daqp_native import DAQP_INFINITY, OPTIMAL, SOFT_OPTIMAL
 
 #: daqp releases whose structures match the layout below (checked at run time too).
 TESTED_DAQP = ("0.11.",)
@@ -60,8 +60,6 @@ class _Result(ctypes.Structure):
 
 #: Slots of :attr:`CDAQP.handle`.
 PROBLEM, SETTINGS, RESULT, QUADPROG, DUAL_INIT = range(5)
-#: DAQP's exit flags of a solution: 1 optimal, 2 soft optimal; -1 is primal infeasible.
-OPTIMAL, SOFT_OPTIMAL, INFEASIBLE = 1, 2, -1
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from ..errors import BackendError
 from .base import QPSolution, QPStatus
 
 #: DAQP's exit flags of a solution (1 optimal, 2 soft optimal) and of infeasibility
-_OPTIMAL = (1, 2)
-_INFEASIBLE = (-1,)
+OPTIMAL, SOFT_OPTIMAL, INFEASIBLE = 1, 2, -1
+_OPTIMAL = (OPTIMAL, SOFT_OPTIMAL)
 #: DAQP's infinity (``DAQP_INF``): bounds beyond it are clamped to it.
 DAQP_INFINITY = 1e30
 #: What DAQP's exit flags mean (``DAQP_EXIT_*`` of its ``constants.h``).
@@ -74,5 +74,5 @@ class DAQPBackend:
             return QPSolution(np.asarray(x, dtype=np.float64),
                               np.asarray(info["lam"], dtype=np.float64), QPStatus.SOLVED,
                               iterations, exit_text(flag))
-        status = QPStatus.INFEASIBLE if flag in _INFEASIBLE else QPStatus.FAILED
+        status = QPStatus.INFEASIBLE if flag == INFEASIBLE else QPStatus.FAILED
         return QPSolution(None, None, status, iterations, exit_text(flag))
