@@ -254,7 +254,7 @@ def test_the_paper_contraction_needs_the_sequence_and_bad_coordination_is_refuse
         Coordination("jacobi", passes=0)
 
 
-def test_latency_one_reproduces_the_delayed_neighbours_of_figs_11_12_bit_for_bit():
+def test_latency_one_reproduces_the_delayed_neighbours_of_figs_11_12():
     """Against DMPC(neighbour_delay=1), the mechanism the network replaced, written apart.
 
     tests/data/dmpc_latency1_before_network.npz holds the first 60 steps of both cases,
@@ -265,9 +265,13 @@ def test_latency_one_reproduces_the_delayed_neighbours_of_figs_11_12_bit_for_bit
     from pathlib import Path
 
     from experiments.runs import RunConfig, run
+    from tests.controllers.test_golden import RTOL
 
     stored = np.load(Path(__file__).parents[1] / "data" / "dmpc_latency1_before_network.npz")
     for case in ("sine", "eight"):
         result = run(RunConfig(controller="dmpc", trajectory=case, latency=1, steps=60))
-        np.testing.assert_array_equal(result.x, stored[f"{case}_x"])
-        np.testing.assert_array_equal(result.tau, stored[f"{case}_tau"])
+        # stored on one machine: to rounding across CPUs, as the golden runs are compared
+        for name, fresh in (("x", result.x), ("tau", result.tau)):
+            old = stored[f"{case}_{name}"]
+            assert fresh.shape == old.shape
+            assert np.all(np.abs(fresh - old) <= RTOL * (1 + np.abs(old))), (case, name)
