@@ -25,6 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sqpmpc.errors import SQPMPCError
+
+from .arguments import comma_list
 from .results import summarize
 from .runs import RunConfig, run
 
@@ -189,10 +192,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--table", type=Path, help="print the table of a JSON-lines file")
     parser.add_argument("--figure", type=Path,
                         help="with --table: also draw the gap figure into this PNG")
-    parser.add_argument("--cases", default=",".join(CASES))
-    parser.add_argument("--horizons", default=",".join(map(str, HORIZONS)))
-    parser.add_argument("--passes", default=",".join(map(str, PASSES)))
-    parser.add_argument("--losses", default=",".join(map(str, LOSSES)))
+    parser.add_argument("--cases", type=comma_list(str, "--cases"), default=CASES)
+    parser.add_argument("--horizons", type=comma_list(int, "--horizons"), default=HORIZONS)
+    parser.add_argument("--passes", type=comma_list(int, "--passes"), default=PASSES)
+    parser.add_argument("--losses", type=comma_list(float, "--losses"), default=LOSSES)
     args = parser.parse_args(argv)
     if args.table:
         rows = read_rows(args.table)
@@ -203,12 +206,13 @@ def main(argv: list[str] | None = None) -> None:
     if args.quick:
         print(table(quick()))
         return
-    points = grid(args.cases.split(","), [int(v) for v in args.horizons.split(",")],
-                  [int(v) for v in args.passes.split(",")],
-                  [float(v) for v in args.losses.split(",")])
+    points = grid(list(args.cases), list(args.horizons), list(args.passes), list(args.losses))
     rows = []
     for point in points:
-        row = measure(point)
+        try:
+            row = measure(point)
+        except SQPMPCError as error:  # a bad case, horizon or loss: one line, exit 2
+            parser.exit(2, f"python -m experiments.coordination: {error}\n")
         rows.append(row)
         if args.out:
             with open(args.out, "a") as out:

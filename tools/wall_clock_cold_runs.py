@@ -16,6 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from sqpmpc.controllers.status import StepStatus
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -36,7 +38,7 @@ def main(runs: int) -> int:
                             "rdmpc", "--clock", "wall", "--steps", "5", "--out", str(out)],
                            cwd=ROOT, check=True, capture_output=True)
             statuses = first_statuses(out)
-            fell_back += any(s.startswith("fallback") for s in statuses)
+            fell_back += any(StepStatus.parse(s).fell_back for s in statuses)
             print(f"run {k}: steps 0, 1: {', '.join(statuses)}", flush=True)
     print(f"{fell_back} of {runs} fresh-process runs fell back at step 0 or 1")
     return fell_back

@@ -5,7 +5,7 @@ so that its stage i is the force planned for t_k + i delta. With delayed neighbo
 11-12) subsystem j keeps its own column of that, and takes the others from the plan one
 step older, shifted twice to the same alignment: ``shift(shift(tau*_{k-2}))``. Before any
 plan there is the centralized solution of step 1, tau_0, already aligned for t_0: at the
-first step every subsystem sees it as it is (it used to see it shifted, a stage ahead).
+first step every subsystem sees it as it is, however late the links.
 """
 
 import numpy as np
