@@ -27,10 +27,10 @@ class CostModel:
     A solve of n = N nu decision variables that took ``i_sqp`` SQP iterations and
     ``i_qp`` QP iterations in all costs
     ``solve_s + n (sqp_iteration_s i_sqp + qp_iteration_s i_qp)``; a control step adds
-    ``step_s`` for the controller's own work around its solves. The defaults were fitted
-    to the median wall times of mDMPC and NMPC closed loops on this project's 2-core
-    machine (docs/distributed.md, "A clock for the real-time logic";
-    ``python -m experiments.clock_calibration`` refits them on any machine).
+    ``step_s`` for the controller's own work around its solves. The defaults are fixed
+    constants, not a fit, so that the documented cost-clock figures repeat;
+    ``python -m experiments.clock_calibration`` fits the four to a machine
+    (docs/distributed.md, "The cost clock's constants", gives this machine's fit).
     """
 
     step_s: float = 60e-6  #: the controller's own work per step (s)

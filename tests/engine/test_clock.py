@@ -17,7 +17,7 @@ def test_a_solve_costs_its_fixed_part_and_its_iterations_per_decision_variable()
     assert model.solve_cost(20, 3, 0) == 3.0 + 20 * 1.5
 
 
-def test_the_default_cost_model_is_the_one_docs_distributed_md_fitted():
+def test_the_default_cost_model_is_the_one_docs_distributed_md_states():
     assert dataclasses.asdict(CostModel()) == {"step_s": 60e-6, "solve_s": 25e-6,
                                                "sqp_iteration_s": 0.6e-6,
                                                "qp_iteration_s": 0.02e-6}
