@@ -48,18 +48,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    default=d.initial_state, help="x,y,psi,u,v,r (default: 0.5,0,0,0,0,0)")
     p.add_argument("--backend", default=d.backend, help="QP backend (default: native osqp)")
     _add_coordination_options(p, d)
-    p.add_argument("--time-budget", type=float, default=d.time_budget,
-                   help="rDMPC t_max in seconds (default: 0.1)")
-    p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
-    p.add_argument("--i-sqp-max", type=int, default=d.i_sqp_max,
-                   help="rDMPC's initial i_SQP,max (Algorithm 3; the paper's 500)")
-    p.add_argument("--delta-i1", type=int, default=d.delta_i1,
-                   help="rDMPC's Delta i_1: the cap's fall after a step over t_max")
-    p.add_argument("--delta-i2", type=int, default=d.delta_i2,
-                   help="rDMPC's Delta i_2: the cap's rise after a step under alpha t_max")
-    p.add_argument("--apply-late", action="store_true",
-                   help="rDMPC applies a solution that overran the time budget, instead of "
-                        "the safe command")
+    _add_rdmpc_options(p, d)
     p.add_argument("--parallel", action="store_true",
                    help="DMPC solves its subproblems concurrently on a thread pool")
     p.add_argument("--method", default=d.method, choices=("euler", "rk4"),
@@ -83,6 +72,22 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     for action in p._actions:  # the help says which controllers read an option
         if action.dest in APPLIES_TO and action.help:
             action.help += f" [{', '.join(APPLIES_TO[action.dest])} only]"
+
+
+def _add_rdmpc_options(p: argparse.ArgumentParser, d) -> None:
+    """rDMPC's budget and Algorithm 3's settings."""
+    p.add_argument("--time-budget", type=float, default=d.time_budget,
+                   help="rDMPC t_max in seconds (default: 0.1)")
+    p.add_argument("--adapt-horizon", action="store_true", help="rDMPC also adapts N")
+    p.add_argument("--i-sqp-max", type=int, default=d.i_sqp_max,
+                   help="rDMPC's initial i_SQP,max (Algorithm 3; the paper's 500)")
+    p.add_argument("--delta-i1", type=int, default=d.delta_i1,
+                   help="rDMPC's Delta i_1: the cap's fall after a step over t_max")
+    p.add_argument("--delta-i2", type=int, default=d.delta_i2,
+                   help="rDMPC's Delta i_2: the cap's rise after a step under alpha t_max")
+    p.add_argument("--apply-late", action="store_true",
+                   help="rDMPC applies a solution that overran the time budget, instead of "
+                        "the safe command")
 
 
 def _add_coordination_options(p: argparse.ArgumentParser, d) -> None:
