@@ -90,6 +90,24 @@ def test_a_second_simulate_with_the_same_controller_repeats_the_first(controller
                 == [_without_timing(s.extra) for s in runs[0].stats])
 
 
+def test_a_second_simulate_repeats_the_gap_to_the_centralized_optimum():
+    """--diagnose-gap's tight centralized solver is reset with its controller."""
+    config = RunConfig(controller="dmpc", trajectory="eight", horizon=5, diagnose_gap=True)
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("eight"), FALCON, duration=10.0)
+    ctrl = build_controller(config, vehicle, reference, Backstepping(reference))
+
+    def gaps():
+        result = simulate(lambda x, tau: step(x, tau), ctrl, reference,
+                          np.array([0.4, -0.3, 0.2, 0.0, 0.0, 0.0]), 20, 0.1,
+                          channels=vehicle.channels)
+        return [(s.extra["gap_cost_rel"], s.extra["gap_first_input"]) for s in result.stats[1:]]
+
+    first = gaps()
+    assert len(first) == 19 and np.isfinite(first).all()
+    assert gaps() == first
+
+
 def test_the_sweeps_timing_columns_are_the_ones_the_rule_names():
     assert all(is_timing(c) for c in TIMING_COLUMNS)
     row_names = ("position_rmse", "sqp_iter_total", "fallbacks", "converged", "run_id")
