@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,12 +40,10 @@ from models.trajectories import trajectory_by_name
 from sqpmpc import OCP, SQPSolver
 from sqpmpc.condensing import cost
 from sqpmpc.controllers import DMPC, NMPC
-from sqpmpc.controllers.base import SubproblemStats
-from sqpmpc.controllers.distributed import _Job
-from sqpmpc.controllers.status import Fallback
 from sqpmpc.simulation import SimulationResult
-from sqpmpc.sqp import SQPSettings, SQPStatus
+from sqpmpc.sqp import SQPSettings
 
+from .long_horizon_ipopt import IpoptDMPC
 from .results import subproblem_iterations
 from .runs import PAPER_INITIAL_STATE, RunConfig, run
 
@@ -67,11 +64,6 @@ QUICK_SPECTRUM_HORIZONS = (10, 40)
 TIGHT = SQPSettings(step_tol=1e-8, kkt_tol=1e-10, max_iter=300, warn=False)
 #: Finite-difference step of the linearized maps (N).
 FD_STEP = 1e-2
-#: Statuses of a subproblem stopped at its iteration cap (sqpmpc, IPOPT).
-#: IPOPT's return statuses read as the engine's SQP statuses
-IPOPT_STATUSES = {"Solve_Succeeded": SQPStatus.CONVERGED,
-                  "Solved_To_Acceptable_Level": SQPStatus.CONVERGED,
-                  "Maximum_Iterations_Exceeded": SQPStatus.MAX_ITERATIONS}
 STEPS = 300
 
 
@@ -114,96 +106,6 @@ def scheme_loop(make, case: str, horizon: int, label: str, steps: int = STEPS) -
     result = run(config, make_controller=lambda cfg, vehicle, reference, law: make(
         vehicle, reference, law, cfg.horizon))
     return loop_row(result, case, label, horizon)
-
-
-class IpoptSubproblem:
-    """One subproblem (13)-(15) in CasADi, solved by IPOPT (exact Hessian, tol 1e-10).
-
-    Single shooting on the Euler model (:func:`experiments.casadi_falcon.falcon_rhs`):
-    the subsystem's own states from its decision, the others' from the assumed states,
-    the other forces from the assumed thrusts; its own assumed force is not read.
-    """
-
-    def __init__(self, vehicle: FalconVehicle, sub, horizon: int, tol: float = 1e-10) -> None:
-        import casadi as ca
-
-        from .casadi_falcon import falcon_rhs
-
-        idx = list(sub.states)
-        Q, P = vehicle.Q[np.ix_(idx, idx)], vehicle.P[np.ix_(idx, idx)]
-        F = ca.SX.sym("F", horizon)
-        z0 = ca.SX.sym("z0", len(idx))
-        X_hat = ca.SX.sym("X_hat", horizon, 6)
-        tau_hat = ca.SX.sym("tau_hat", horizon, 3)
-        z_ref = ca.SX.sym("z_ref", horizon + 1, len(idx))
-        z, J = z0, ca.SX(0)
-        for k in range(horizon):
-            e = z - z_ref[k, :].T
-            J += ca.mtimes([e.T, Q, e]) + vehicle.r_weight * F[k] ** 2
-            xk = [X_hat[k, j] for j in range(6)]
-            for a, s in enumerate(idx):
-                xk[s] = z[a]
-            tk = [tau_hat[k, j] for j in range(3)]
-            tk[sub.input] = F[k]
-            xn = ca.vertcat(*xk) + vehicle.dt * falcon_rhs(ca.vertcat(*xk), ca.vertcat(*tk),
-                                                           vehicle.parameters)
-            z = ca.vertcat(*[xn[s] for s in idx])
-        e = z - z_ref[horizon, :].T
-        J += ca.mtimes([e.T, P, e])
-        p = ca.vertcat(z0, ca.reshape(X_hat, -1, 1), ca.reshape(tau_hat, -1, 1),
-                       ca.reshape(z_ref, -1, 1))
-        opts: dict = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
-                "ipopt.acceptable_tol": tol, "ipopt.max_iter": 3000,
-                "ipopt.bound_relax_factor": 0.0}
-        self.solver = ca.nlpsol("subproblem", "ipopt", {"x": F, "f": J, "p": p}, opts)
-        self.idx, self.horizon, self.limit = idx, horizon, vehicle.force_limit
-
-    def solve(self, x, x_ref, tau_hat, X_hat, U0):
-        """``(F, status, iterations)``; CasADi reshapes column-major."""
-        p = np.concatenate([x[self.idx], X_hat[:self.horizon].ravel(order="F"),
-                            tau_hat.ravel(order="F"), x_ref[:, self.idx].ravel(order="F")])
-        sol = self.solver(x0=np.asarray(U0).ravel(), p=p, lbx=-self.limit, ubx=self.limit)
-        stats = self.solver.stats()
-        return np.array(sol["x"]).ravel(), str(stats["return_status"]), int(stats["iter_count"])
-
-
-class IpoptDMPC(DMPC):
-    """DMPC (one Jacobi pass a step) whose subproblems IPOPT solves instead of sqpmpc."""
-
-    name = "dmpc-ipopt"
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self._ipopt: dict[tuple[str, int], IpoptSubproblem] = {}
-
-    def _solve(self, job: _Job, deadline: float | None = None):
-        prob = job.prob
-        key = (prob.sub.name, prob.ocp.horizon)
-        if key not in self._ipopt:
-            self._ipopt[key] = IpoptSubproblem(self.vehicle, prob.sub,  # type: ignore[arg-type]
-                                               prob.ocp.horizon)
-        start = time.perf_counter()
-        F, status, iterations = self._ipopt[key].solve(job.x, job.x_ref, job.tau_hat,
-                                                       job.X_hat, job.U0[:, 0])
-        elapsed = (time.perf_counter() - start) * 1e3
-        outcome = _IpoptOutcome(IPOPT_STATUSES.get(status, SQPStatus.NUMERICAL_ERROR),
-                                iterations)
-        return (F if outcome.status.converged else None), elapsed, outcome
-
-    @staticmethod
-    def _stats(prob, result, elapsed, relaxed, unsolved):
-        return SubproblemStats(prob.sub.name, elapsed, result.iterations, 0, result.status,
-                               0.0, 0.0, relaxed)
-
-    @staticmethod
-    def _reason(result) -> Fallback:
-        return Fallback.of(result.status)
-
-
-@dataclass(frozen=True)
-class _IpoptOutcome:
-    status: SQPStatus  #: IPOPT's return status read as the engine's
-    iterations: int
 
 
 SCHEMES = (
@@ -284,6 +186,22 @@ def spectrum(horizon: int, t: float = 20.0, case: str = "sine",
     return spectrum_at(fixed_states(horizon, (t,), case)[0], case, gauss_seidel)
 
 
+def _fixed_point(jacobi, start: np.ndarray) -> tuple[np.ndarray, float]:
+    """Chord Newton on T(tau) - tau = 0 from ``start``, T's derivative taken there.
+
+    Returns the plan and its residual max |T(tau) - tau| (N).
+    """
+    tau, base = start.copy(), jacobi(start)
+    A = _linearize(jacobi, tau, base) - np.eye(tau.size)
+    for _ in range(20):
+        residual = base - tau
+        if np.abs(residual).max() < 1e-8:
+            break
+        tau = tau - np.linalg.solve(A, residual.ravel()).reshape(tau.shape)
+        base = jacobi(tau)
+    return tau, float(np.abs(base - tau).max())
+
+
 def spectrum_at(state: FixedState, case: str, gauss_seidel: bool = True) -> Spectrum:
     """Jacobi's and Gauss-Seidel's spectral radii at the distributed fixed point.
 
@@ -321,15 +239,7 @@ def spectrum_at(state: FixedState, case: str, gauss_seidel: bool = True) -> Spec
             new[:, prob.sub.input] = solved(prob, new)
         return new
 
-    tau, base = central.copy(), jacobi(central)
-    A = _linearize(jacobi, tau, base) - np.eye(tau.size)
-    for _ in range(20):  # chord Newton on T(tau) - tau = 0
-        residual = base - tau
-        if np.abs(residual).max() < 1e-8:
-            break
-        tau = tau - np.linalg.solve(A, residual.ravel()).reshape(tau.shape)
-        base = jacobi(tau)
-    residual_N = float(np.abs(base - tau).max())
+    tau, residual_N = _fixed_point(jacobi, central)
     leads = {}
     for name, T in (("jacobi", jacobi), ("gs", gs)) if gauss_seidel else (("jacobi", jacobi),):
         ev = np.linalg.eigvals(_linearize(T, tau, T(tau)))

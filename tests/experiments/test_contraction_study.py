@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from experiments import contraction
+from experiments import contraction_steady as contraction
 from experiments.runs import RunConfig, run
 from sqpmpc.controllers import MDMPC
 
