@@ -18,7 +18,7 @@ from sqpmpc.controllers.distributed import CONTRACTION_DEGENERATE
 GRID = np.linspace(-1.0, 1.0, 2001)  # the box, in units of the limit
 
 
-def _check(lower, upper, relaxed, violation, limit):
+def assert_interval_is_the_condition(lower, upper, relaxed, violation, limit):
     """``violation(F) <= 0`` is the condition; compare it with the interval on the grid."""
     F = GRID * limit
     meets = violation(F) <= 0.0
@@ -45,7 +45,8 @@ def test_the_papers_row_is_the_interval_of_the_box_where_c_f_is_within_its_bound
         assert (lower, upper) == (-limit, limit) and relaxed == (bound < 0)
         return
     scale = abs(c) * limit + abs(bound)
-    _check(lower, upper, relaxed, lambda F: (c * F - bound) / scale, limit)
+    assert_interval_is_the_condition(lower, upper, relaxed,
+                                     lambda F: (c * F - bound) / scale, limit)
 
 
 @settings(max_examples=150, deadline=None)
@@ -58,7 +59,7 @@ def test_the_sampled_condition_is_the_interval_of_the_box_between_its_roots(h, g
         d = F - h
         return (g * d + 0.5 * q * d * d) / (abs(g) * (limit + abs(h)) + q * (limit + abs(h))**2)
 
-    _check(lower, upper, relaxed, violation, limit)
+    assert_interval_is_the_condition(lower, upper, relaxed, violation, limit)
 
 
 def test_a_relaxed_row_takes_the_bound_that_violates_it_least_on_either_side():

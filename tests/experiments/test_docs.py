@@ -53,7 +53,9 @@ def test_the_documents_hold_blocks_of_both_kinds():
 @pytest.mark.parametrize("code", blocks("python"))
 def test_a_python_block_runs(code, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # whatever it writes stays here
-    exec(compile(code, "<docs>", "exec"), {"__name__": "__docs__"})
+    namespace = {"__name__": "__docs__"}
+    exec(compile(code + "\n__ran_to_its_end__ = True\n", "<docs>", "exec"), namespace)
+    assert namespace.get("__ran_to_its_end__") is True  # no early exit skipped its end
 
 
 @pytest.mark.parametrize("text", blocks(""))
