@@ -206,15 +206,40 @@ def _solve(ws, with_matrices):
 @njit(cache=True, nogil=True)
 def sqp_loop(ws):
     """One SQP solve from the workspace's inputs; the outcome in its ``state``."""
+    _sqp_loop(ws, None)
+
+
+@njit(cache=True, nogil=True)
+def _sqp_loop(ws, daqp):
+    """The SQP loop around one QP solver: OSQP if ``daqp`` is None (pruned), else DAQP."""
     ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     begin(ws)
     while ws.state[0].status == RUNNING:
         start = monotonic(clock)
-        code, iterations = _solve(ws, True)
+        usable, iterations = _qp(ws, daqp, True)
         ws.state[0].qp_seconds += monotonic(clock) - start
-        if after_qp(ws, usable_status(code), iterations, True):
-            copy_into(ws.y_warm, ws.osqp_y)
+        if after_qp(ws, usable, iterations, True):
+            _keep_duals(ws, daqp)
+
+
+@njit(cache=True, nogil=True)
+def _qp(ws, daqp, with_matrices):
+    """The QP of the workspace on OSQP (``daqp`` None) or DAQP: (usable, iterations)."""
+    if daqp is None:
+        code, iterations = _solve(ws, with_matrices)
+        return usable_status(code), iterations
+    code, iterations = _solve_daqp(ws)
+    return usable_exit(code), iterations
+
+
+@njit(cache=True, nogil=True)
+def _keep_duals(ws, daqp):
+    """The last usable QP's multipliers, the next QP's warm start."""
+    if daqp is None:
+        copy_into(ws.y_warm, ws.osqp_y)
+    else:
+        copy_into(ws.y_warm, ws.daqp_lam)
 
 
 @njit(cache=True, nogil=True)
@@ -229,16 +254,22 @@ def rti_prepare_osqp(ws):
 @njit(cache=True, nogil=True)
 def rti_feedback_osqp(ws):
     """RTI feedback: the prepared QP at the measured state, one full step."""
+    _rti_feedback(ws, None)
+
+
+@njit(cache=True, nogil=True)
+def _rti_feedback(ws, daqp):
+    """RTI's feedback around one QP solver (OSQP's keeps its prepared matrices)."""
     ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     start = monotonic(clock)
-    code, iterations = NO_QP, 0
+    usable, iterations = False, 0
     ws.qp_code[0] = NO_QP
     if rti_shift(ws):
-        code, iterations = _solve(ws, False)
+        usable, iterations = _qp(ws, daqp, False)
     ws.state[0].qp_seconds = monotonic(clock) - start
-    if rti_step(ws, usable_status(code), iterations, True):
-        copy_into(ws.y_warm, ws.osqp_y)
+    if rti_step(ws, usable, iterations, True):
+        _keep_duals(ws, daqp)
 
 
 class _CompiledDriver:
@@ -358,15 +389,7 @@ def _solve_daqp(ws):
 @njit(cache=True, nogil=True)
 def sqp_loop_daqp(ws):
     """One SQP solve with each QP on DAQP; the outcome in the workspace's ``state``."""
-    ws.qp_times[:] = 0.0
-    clock = ws.options[0].clock
-    begin(ws)
-    while ws.state[0].status == RUNNING:
-        start = monotonic(clock)
-        code, iterations = _solve_daqp(ws)
-        ws.state[0].qp_seconds += monotonic(clock) - start
-        if after_qp(ws, usable_exit(code), iterations, True):
-            copy_into(ws.y_warm, ws.daqp_lam)
+    _sqp_loop(ws, True)
 
 
 @njit(cache=True, nogil=True)
@@ -378,16 +401,7 @@ def rti_prepare_daqp(ws):
 @njit(cache=True, nogil=True)
 def rti_feedback_daqp(ws):
     """RTI feedback on DAQP: the prepared QP at the measured state, one full step."""
-    ws.qp_times[:] = 0.0
-    clock = ws.options[0].clock
-    start = monotonic(clock)
-    code, iterations = NO_QP, 0
-    ws.qp_code[0] = NO_QP
-    if rti_shift(ws):
-        code, iterations = _solve_daqp(ws)
-    ws.state[0].qp_seconds = monotonic(clock) - start
-    if rti_step(ws, usable_exit(code), iterations, True):
-        copy_into(ws.y_warm, ws.daqp_lam)
+    _rti_feedback(ws, True)
 
 
 class CompiledDAQP(_CompiledDriver):
