@@ -152,7 +152,7 @@ def _simulate(args) -> int:
 
     config = simulate_config(args)
     with LazyBar(config.steps, f"{config.controller} {config.trajectory}", args.quiet) as bar:
-        summary = run_and_write(config, Path(args.out), progress=bar.update)
+        summary = run_and_write(config, Path(args.out), plots=args.plots, progress=bar.update)
     if not args.quiet:
         print(summary_line(summary, args.out))
         if not summary.get("repeatable", True):
@@ -255,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="result folder")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar, no summary line, no compilation notice")
+    p.add_argument("--no-plots", dest="plots", action="store_false",
+                   help="the files without path.png and thrusts.png (for batches of runs; "
+                        "drawing them takes most of a short run's time)")
     p.set_defaults(func=_simulate)
 
     p = sub.add_parser("solve", help="one centralized NMPC solve")

@@ -77,12 +77,36 @@ def test_simulate_writes_the_result_contract(tmp_path, capsys):
     np.testing.assert_allclose(thr @ B.T, tau, rtol=1e-12, atol=1e-9)
 
 
+def test_no_plots_writes_the_same_files_but_the_plots(tmp_path):
+    from experiments.results import is_timing
+
+    argv = ["simulate", "--controller", "nmpc", "--steps", "4", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "with")]) == 0
+    assert main([*argv, "--no-plots", "--out", str(tmp_path / "without")]) == 0
+    written = {p.name for p in (tmp_path / "with").iterdir()}
+    assert {p.name for p in (tmp_path / "without").iterdir()} == written - {
+        "path.png", "thrusts.png"} and {"path.png", "thrusts.png"} <= written
+
+    def untimed(value):
+        if isinstance(value, dict):
+            return {k: untimed(v) for k, v in value.items() if not is_timing(k)}
+        return [untimed(v) for v in value] if isinstance(value, list) else value
+
+    def files(folder):
+        with open(folder / "trajectory.csv") as f:
+            rows = list(csv.DictReader(f))
+        return untimed([rows, json.loads((folder / "summary.json").read_text())])
+
+    assert files(tmp_path / "without") == files(tmp_path / "with")
+
+
 def test_simulate_mpc_records_iterations(tmp_path):
     out = tmp_path / "m"
     assert (
         main(
             [
                 "simulate",
+                "--no-plots",
                 "--controller",
                 "mdmpc",
                 "--trajectory",
@@ -253,7 +277,7 @@ def test_subproblems_csv_holds_each_steps_recorded_statistics(tmp_path):
 @pytest.mark.parametrize("dt", [0.1, 0.05])
 def test_summary_json_states_the_runs_sampling_period_and_length(tmp_path, dt):
     out = tmp_path / "run"
-    assert main(["simulate", "--controller", "bsc", "--steps", "7", "--dt", str(dt),
+    assert main(["simulate", "--no-plots", "--controller", "bsc", "--steps", "7", "--dt", str(dt),
                  "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["dt"] == dt and summary["steps"] == 7
@@ -263,7 +287,7 @@ def test_summary_json_states_the_runs_sampling_period_and_length(tmp_path, dt):
 
 def test_a_run_shorter_than_the_window_says_so(tmp_path, capsys):
     out = tmp_path / "short"
-    assert main(["simulate", "--controller", "bsc", "--steps", "5", "--out", str(out)]) == 0
+    assert main(["simulate", "--no-plots", "--controller", "bsc", "--steps", "5", "--out", str(out)]) == 0
     line = capsys.readouterr().out
     assert "over the whole 0.5 s run (under the 10 s window)" in line and "last 10 s" not in line
     summary = json.loads((out / "summary.json").read_text())
@@ -273,7 +297,7 @@ def test_a_run_shorter_than_the_window_says_so(tmp_path, capsys):
 
 
 def test_a_run_of_10_s_reports_its_last_10_s(tmp_path, capsys):
-    assert main(["simulate", "--controller", "bsc", "--steps", "100", "--out",
+    assert main(["simulate", "--no-plots", "--controller", "bsc", "--steps", "100", "--out",
                  str(tmp_path)]) == 0
     assert "mean error over the last 10 s" in capsys.readouterr().out
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -288,7 +312,8 @@ def test_the_summary_counts_fallbacks_by_reason_and_the_subproblems_never_solved
     from sqpmpc.controllers.status import Fallback
 
     # on the cost clock 0.1 ms is below what one subproblem's solve is charged
-    argv = ["simulate", "--controller", "rdmpc", "--time-budget", "0.0001", "--steps", "12",
+    argv = ["simulate", "--no-plots", "--controller", "rdmpc", "--time-budget", "0.0001",
+            "--steps", "12",
             "--out", str(tmp_path)]
     assert main(argv) == 0
     line = capsys.readouterr().out
@@ -308,7 +333,8 @@ def test_the_summary_counts_fallbacks_by_reason_and_the_subproblems_never_solved
 
 
 def test_a_run_that_falls_back_nowhere_says_so(tmp_path, capsys):
-    assert main(["simulate", "--controller", "nmpc", "--steps", "3", "--out", str(tmp_path)]) == 0
+    assert main(["simulate", "--no-plots", "--controller", "nmpc", "--steps", "3", "--out",
+                 str(tmp_path)]) == 0
     assert "; no step fell back -> " in capsys.readouterr().out
 
 

@@ -76,11 +76,15 @@ def _placeholder(argv: list[str]) -> bool:
 
 
 def _shortened(argv: list[str], out: Path) -> list[str]:
-    """``argv`` with two steps, its ``--out`` in ``out`` and no progress bar."""
+    """``argv`` with two steps, its ``--out`` in ``out``, no progress bar and no plots.
+
+    The plots of a simulate run are tested in tests/experiments/test_cli.py; here they would
+    take most of each command's time.
+    """
     argv = list(argv)
     for flag, value in (("--steps", "2"), ("--out", str(out))):
         if flag in argv:
             argv[argv.index(flag) + 1] = value
         else:
             argv += [flag, value]
-    return [*argv, "--quiet"]
+    return [*argv, "--quiet", "--no-plots"]

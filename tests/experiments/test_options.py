@@ -44,7 +44,7 @@ SAMPLES = {
               "--time-budget": "0.05"},
 }
 #: Options that shape what a command prints or where it writes, not the run itself.
-OUTPUT = {"simulate": {"--out", "--quiet", "--controller"}, "solve": {"--json"},
+OUTPUT = {"simulate": {"--out", "--quiet", "--no-plots", "--controller"}, "solve": {"--json"},
           "paper": set(), "bench": set(), "sweep": {"--out", "--quiet"}}
 
 

@@ -17,7 +17,7 @@ def test_the_bluerov2_tracks_through_the_cli(trajectory, controller, tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--vehicle", "bluerov2", "--trajectory", trajectory,
                  "--controller", controller, "--initial-state", "0.3,-0.2,0.2,0,0,0",
-                 "--steps", "250", "--out", str(out), "--quiet"]) == 0
+                 "--steps", "250", "--out", str(out), "--quiet", "--no-plots"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["vehicle"] == "bluerov2" and s["converged"], s["mean_position_error_last_10s"]
     assert s["max_preclip_excess"] <= 1e-6  # within the T200's 40 N as computed
