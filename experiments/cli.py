@@ -48,6 +48,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    default=d.initial_state, help="x,y,psi,u,v,r (default: 0.5,0,0,0,0,0)")
     p.add_argument("--backend", default=d.backend, help="QP backend (default: native osqp)")
     _add_coordination_options(p, d)
+    p.add_argument("--diagnose-gap", action="store_true",
+                   help="each step also solves the centralized problem to tight tolerance and "
+                        "records the relative cost gap and |F(0) - F*(0)| (docs/coordination.md)")
     _add_rdmpc_options(p, d)
     p.add_argument("--parallel", action="store_true",
                    help="DMPC solves its subproblems concurrently on a thread pool")
@@ -91,7 +94,12 @@ def _add_rdmpc_options(p: argparse.ArgumentParser, d) -> None:
 
 
 def _add_coordination_options(p: argparse.ArgumentParser, d) -> None:
-    """The distributed controllers' coordination, network and gap (docs/coordination.md)."""
+    """The distributed controllers' coordination and network (docs/coordination.md).
+
+    The same options of ``simulate``, ``sweep`` and ``bench``: ``d`` holds their defaults
+    under the names of :data:`experiments.runs.COORDINATION_FIELDS` (a RunConfig,
+    SweepDesign or BenchConfig), and :func:`experiments.runs.check_coordination` their check.
+    """
     from sqpmpc.controllers.coordination import COORDINATIONS
 
     p.add_argument("--coordination", default=d.coordination, choices=COORDINATIONS,
@@ -116,9 +124,6 @@ def _add_coordination_options(p: argparse.ArgumentParser, d) -> None:
                         "keeps its shifted copy, as (16)")
     p.add_argument("--loss-seed", type=int, default=d.loss_seed,
                    help="seed of the network's draws of jitter and loss")
-    p.add_argument("--diagnose-gap", action="store_true",
-                   help="each step also solves the centralized problem to tight tolerance and "
-                        "records the relative cost gap and |F(0) - F*(0)| (docs/coordination.md)")
 
 
 def _add_clock_option(p: argparse.ArgumentParser, default: str) -> None:
@@ -195,14 +200,17 @@ def _paper(args) -> int:
 
 def _bench(args) -> int:
     from experiments.bench import BenchConfig, run_benchmarks
+    from experiments.runs import COORDINATION_FIELDS
 
-    run_benchmarks(Path(args.out), BenchConfig(quick=args.quick, rti=args.rti,
-                                               contraction=args.contraction, clock=args.clock))
+    run_benchmarks(Path(args.out), BenchConfig(
+        quick=args.quick, rti=args.rti, contraction=args.contraction, clock=args.clock,
+        **{name: getattr(args, name) for name in COORDINATION_FIELDS}))
     return 0
 
 
 def sweep_design(args):
     """The SweepDesign of ``sqpmpc sweep``'s arguments; an option no run reads is an error."""
+    from experiments.runs import COORDINATION_FIELDS
     from experiments.sweep import SweepDesign, inapplicable_to_design
     from sqpmpc.errors import InvalidParameterError
 
@@ -212,7 +220,8 @@ def sweep_design(args):
         backends=args.backends, seeds=args.seeds, position_offset=args.position_offset,
         heading_offset=args.heading_offset, velocity_offset=args.velocity_offset,
         steps=args.steps, seed=args.seed, rti=args.rti, contraction=args.contraction,
-        clock=args.clock, time_budget=args.time_budget)
+        clock=args.clock, time_budget=args.time_budget,
+        **{name: getattr(args, name) for name in COORDINATION_FIELDS})
     given = {_DESIGN_FIELDS.get(name, name) for name in getattr(args, "given", set())}
     problem = inapplicable_to_design(design, given)
     if problem:
@@ -294,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--contraction", default="sampled", choices=CONTRACTIONS,
                    help="mDMPC/rDMPC contraction constraint (default: %(default)s)")
     _add_clock_option(p, "wall")
+    from experiments.bench import BenchConfig
+
+    _add_coordination_options(p, BenchConfig())
     p.set_defaults(func=_bench)
     return parser
 
@@ -340,6 +352,7 @@ def _add_sweep_parser(sub) -> None:
     _add_clock_option(p, d.clock)
     p.add_argument("--time-budget", type=float, default=d.time_budget,
                    help="rDMPC t_max in seconds (default: 0.1)")
+    _add_coordination_options(p, d)
     p.add_argument("--out", required=True, help="result folder; a rerun resumes it")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bars, no compilation notice")

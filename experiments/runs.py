@@ -149,12 +149,7 @@ class RunConfig:
         positive_float(self.time_budget, "time budget (s)")
         for name in ("i_sqp_max", "delta_i1", "delta_i2"):
             positive_int(getattr(self, name), name)
-        _network(self)  # the network's settings fail here, before any run
-        if self.coordination is not None:
-            Coordination(self.coordination, self.passes, self.coordination_tolerance,
-                         self.damping)
-        else:
-            Coordination("jacobi", self.passes, self.coordination_tolerance, self.damping)
+        check_coordination(self)  # the coordination and network fail here, before any run
         positive_float(self.disturbance_scale, "disturbance scale", allow_zero=True)
         positive_float(self.input_weight_scale, "input weight scale")
         if not (np.isfinite(self.plant_error) and self.plant_error > -1):
@@ -185,7 +180,28 @@ class RunConfig:
                 f"{type(self.trajectory).__name__}")
 
 
-def _network(config: RunConfig) -> Communication:
+#: The distributed controllers' coordination and network: fields of the same names and
+#: defaults in RunConfig, the sweep's SweepDesign and SweepRun, and the bench's BenchConfig.
+COORDINATION_FIELDS = ("coordination", "passes", "coordination_tolerance", "damping",
+                       "latency", "jitter", "loss", "loss_seed")
+
+
+def coordination_defaults() -> dict:
+    """Each of :data:`COORDINATION_FIELDS` at RunConfig's default."""
+    return {name: RunConfig.__dataclass_fields__[name].default for name in COORDINATION_FIELDS}
+
+
+def check_coordination(settings) -> None:
+    """Refuse, one line each, a bad value of ``settings``' :data:`COORDINATION_FIELDS`.
+
+    The one check of these options, for ``simulate``, ``sweep`` and ``bench`` alike.
+    """
+    _network(settings)
+    Coordination(settings.coordination or "jacobi", settings.passes,
+                 settings.coordination_tolerance, settings.damping)
+
+
+def _network(config) -> Communication:
     """The distributed controllers' network of ``config``."""
     return Communication(config.latency, config.jitter, config.loss, config.loss_seed)
 

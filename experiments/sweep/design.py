@@ -15,14 +15,23 @@ from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import InvalidParameterError, unknown_name
 from sqpmpc.validation import positive_float, positive_int
 
-from ..runs import APPLIES_TO, RunConfig, flag
+from ..runs import (
+    APPLIES_TO,
+    COORDINATION_FIELDS,
+    DISTRIBUTED,
+    RunConfig,
+    check_coordination,
+    coordination_defaults,
+    flag,
+)
 
 #: The grid's dimensions, each a tuple of at least one value.
 DIMENSIONS = ("controllers", "trajectories", "horizons", "plant_errors", "disturbance_scales",
               "backends")
 #: Design options that only some controllers read: the RunConfig field each one sets.
 OPTION_FIELDS = {"horizons": "horizon", "backends": "backend", "rti": "rti",
-                 "contraction": "contraction", "clock": "clock", "time_budget": "time_budget"}
+                 "contraction": "contraction", "clock": "clock", "time_budget": "time_budget",
+                 **{name: name for name in COORDINATION_FIELDS}}
 
 
 @dataclass(frozen=True)
@@ -52,9 +61,19 @@ class SweepDesign:
     contraction: str = "sampled"  #: mDMPC/rDMPC contraction: sampled or paper
     clock: str = "cost"  #: rDMPC's clock: cost (repeatable) or wall
     time_budget: float = RunConfig.time_budget  #: rDMPC's t_max (s)
+    #: the distributed runs' coordination and network (docs/coordination.md), as RunConfig's
+    coordination: str | None = RunConfig.coordination
+    passes: int = RunConfig.passes
+    coordination_tolerance: float | None = RunConfig.coordination_tolerance
+    damping: float = RunConfig.damping
+    latency: int = RunConfig.latency
+    jitter: int = RunConfig.jitter
+    loss: float = RunConfig.loss
+    loss_seed: int = RunConfig.loss_seed
 
     def __post_init__(self) -> None:
         positive_float(self.time_budget, "time budget (s)")
+        check_coordination(self)
         if self.contraction not in CONTRACTIONS:
             raise unknown_name("contraction form", self.contraction, CONTRACTIONS)
         if self.clock not in CLOCKS:
@@ -105,11 +124,19 @@ class SweepDesign:
                 self.contraction if ctrl in ("mdmpc", "rdmpc") else "paper",
                 self.clock if ctrl == "rdmpc" else "wall",
                 self.time_budget if ctrl == "rdmpc" else RunConfig.time_budget,
+                **self._coordination_of(ctrl),
             )
             if spec.run_id not in seen:
                 seen.add(spec.run_id)
                 out.append(spec)
         return out
+
+
+    def _coordination_of(self, controller: str) -> dict:
+        """The coordination fields of a run: the design's if it is distributed, else defaults."""
+        if controller not in DISTRIBUTED:
+            return coordination_defaults()
+        return {name: getattr(self, name) for name in COORDINATION_FIELDS}
 
 
 def inapplicable_to_design(design: SweepDesign, given) -> str:
@@ -140,6 +167,15 @@ class SweepRun:
     contraction: str = "paper"  #: mDMPC/rDMPC contraction form (others: "paper", unused)
     clock: str = "wall"  #: rDMPC's clock (others: "wall", unused)
     time_budget: float = RunConfig.time_budget  #: rDMPC's t_max (s; others: the default)
+    #: the distributed controllers' coordination and network (others: the defaults)
+    coordination: str | None = RunConfig.coordination
+    passes: int = RunConfig.passes
+    coordination_tolerance: float | None = RunConfig.coordination_tolerance
+    damping: float = RunConfig.damping
+    latency: int = RunConfig.latency
+    jitter: int = RunConfig.jitter
+    loss: float = RunConfig.loss
+    loss_seed: int = RunConfig.loss_seed
     run_id: str = field(init=False)
 
     def __post_init__(self) -> None:
@@ -154,6 +190,10 @@ class SweepRun:
             del inputs["clock"]
         if self.time_budget == RunConfig.time_budget:
             del inputs["time_budget"]
+        # likewise runs at the default coordination and network: only a field set enters
+        for name, default in coordination_defaults().items():
+            if inputs[name] == default:
+                del inputs[name]
         key = json.dumps(inputs, sort_keys=True)
         object.__setattr__(self, "run_id", hashlib.sha1(key.encode()).hexdigest()[:16])
 
@@ -174,4 +214,5 @@ def run_config(spec: SweepRun, x0: np.ndarray) -> RunConfig:
         contraction=spec.contraction if spec.controller in ("mdmpc", "rdmpc") else "sampled",
         clock=spec.clock if spec.controller == "rdmpc" else "cost",
         time_budget=spec.time_budget,
+        **{name: getattr(spec, name) for name in COORDINATION_FIELDS},
     )

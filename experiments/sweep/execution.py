@@ -52,7 +52,8 @@ def kinds(specs: list[SweepRun]) -> list[SweepRun]:
     """One run of each kind of controller set-up in ``specs``, one step long."""
     seen: dict[tuple, SweepRun] = {}
     for spec in specs:
-        key = (spec.controller, spec.horizon, spec.backend, spec.rti, spec.contraction)
+        key = (spec.controller, spec.horizon, spec.backend, spec.rti, spec.contraction,
+               spec.coordination)
         seen.setdefault(key, replace(spec, steps=1))
     return list(seen.values())
 

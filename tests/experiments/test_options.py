@@ -14,14 +14,16 @@ from experiments import cli
 from experiments.runs import APPLIES_TO, RunConfig
 from sqpmpc.controllers import CONTROLLERS
 
+#: The distributed controllers' coordination and network: options of simulate, sweep and bench.
+COORDINATION = {"--coordination": "sensitivity", "--passes": "3",
+                "--coordination-tolerance": "0.1", "--damping": "0.5", "--latency": "2",
+                "--jitter": "1", "--loss": "0.2", "--loss-seed": "4"}
 #: A value other than the default for each option ('' for a flag), by subcommand.
 SAMPLES = {
     "simulate": {
         "--trajectory": "eight", "--vehicle": "bluerov2", "--steps": "7", "--horizon": "3",
         "--plant-error": "0.1", "--disturbance": "paper", "--disturbance-scale": "2",
-        "--initial-state": "0.1,0,0,0,0,0", "--backend": "daqp", "--latency": "2",
-        "--coordination": "sensitivity", "--passes": "3", "--coordination-tolerance": "0.1",
-        "--damping": "0.5", "--jitter": "1", "--loss": "0.2", "--loss-seed": "4",
+        "--initial-state": "0.1,0,0,0,0,0", "--backend": "daqp", **COORDINATION,
         "--diagnose-gap": "",
         "--time-budget": "0.05", "--adapt-horizon": "", "--i-sqp-max": "7", "--delta-i1": "3",
         "--delta-i2": "4", "--apply-late": "", "--parallel": "", "--method": "rk4",
@@ -34,14 +36,14 @@ SAMPLES = {
     "paper": {"--out": "elsewhere", "--quick": "", "--quiet": "", "--contraction": "sampled",
               "--clock": "wall"},
     "bench": {"--out": "elsewhere", "--quick": "", "--rti": "", "--contraction": "paper",
-              "--clock": "cost"},
+              "--clock": "cost", **COORDINATION},
     "sweep": {"--controllers": "nmpc,rdmpc", "--trajectories": "eight", "--horizons": "3",
               "--plant-error": "0.1", "--disturbance-scale": "1", "--backends": "daqp",
               "--seeds": "2", "--seed": "3", "--position-offset": "0.5",
               "--heading-offset": "0.2", "--velocity-offset": "0.1", "--steps": "7",
               "--workers": "1", "--dask": "local", "--save-trajectories": "",
               "--format": "csv", "--rti": "", "--contraction": "paper", "--clock": "wall",
-              "--time-budget": "0.05"},
+              "--time-budget": "0.05", **COORDINATION},
 }
 #: Options that shape what a command prints or where it writes, not the run itself.
 OUTPUT = {"simulate": {"--out", "--quiet", "--controller"}, "solve": {"--json"},
@@ -130,3 +132,39 @@ def test_every_option_of_a_study_reaches_the_function_it_calls(command, monkeypa
     default = call([])
     for option, value in SAMPLES[command].items():
         assert call(_argv(option, value)) != default, option
+
+
+def test_the_coordination_options_are_one_decision_on_simulate_sweep_and_bench():
+    """Each coordination option parses alike (type, choices, default) on all three."""
+    parsers = _subparsers()
+
+    def spec(command):
+        return {a.option_strings[-1]: (a.type, a.choices, a.default, a.metavar)
+                for a in parsers[command]._actions if a.option_strings[-1] in COORDINATION}
+
+    assert set(spec("simulate")) == set(COORDINATION)
+    assert spec("sweep") == spec("simulate") == spec("bench")
+
+
+@pytest.mark.parametrize("command", ["simulate", "sweep", "bench"])
+@pytest.mark.parametrize("option, value, expected", [
+    ("--passes", "0", "passes per sampling instant must be an integer >= 1, got 0"),
+    ("--loss", "1.5", "loss must be a probability in [0, 1), got 1.5"),
+    ("--latency", "-1", "latency (sampling periods) must be an integer >= 0, got -1"),
+    ("--damping", "0", "damping must be in (0, 1], got 0.0"),
+    ("--coordination-tolerance", "-1", "coordination tolerance (N) must be a finite number"),
+    ("--passes", "two", "argument --passes: invalid int value: 'two'"),
+])
+def test_a_bad_coordination_value_is_one_line_and_exit_2(command, option, value, expected,
+                                                          capsys, monkeypatch, tmp_path):
+    monkeypatch.setattr("experiments.bench.run_benchmarks", Called(None))
+    monkeypatch.setattr("experiments.sweep.sweep", Called([]))
+    argv = [command, option, value, "--out", str(tmp_path / "out")]
+    if command != "bench":
+        argv[1:1] = ["--controllers" if command == "sweep" else "--controller", "dmpc"]
+    try:
+        code = cli.main(argv)
+    except SystemExit as exit_:  # argparse's own refusal of a value of the wrong type
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err and err.count("\n") == 1, err

@@ -203,6 +203,10 @@ def test_an_unreachable_scheduler_is_one_line_with_status_2(tmp_path, capsys, mo
         ({"horizons": ()}, InvalidParameterError, "empty"),
         ({"heading_offset": -0.1}, InvalidParameterError, "heading offset must be"),
         ({"steps": 0}, InvalidParameterError, "steps"),
+        ({"coordination": "admm"}, UnknownNameError, "'admm'"),
+        ({"passes": 0}, InvalidParameterError, "passes per sampling instant"),
+        ({"loss": 1.0}, InvalidParameterError, "loss must be a probability in [0, 1)"),
+        ({"jitter": -1}, InvalidParameterError, "jitter (sampling periods)"),
     ],
 )
 def test_bad_designs_are_rejected(changes, error, fragment):

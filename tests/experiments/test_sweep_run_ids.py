@@ -85,7 +85,19 @@ OTHERS = {
     "contraction": ["sampled"],
     "clock": ["cost"],
     "time_budget": [0.05, 0.0015, 0.2, 1.0],
+    "coordination": ["jacobi", "gauss-seidel", "sensitivity", "sensitivity-gauss-seidel"],
+    "passes": [2, 3, 5, 40],
+    "coordination_tolerance": [0.0, 1e-3, 0.1],
+    "damping": [0.3, 0.5, 0.99],
+    "latency": [1, 2, 5],
+    "jitter": [1, 3],
+    "loss": [0.05, 0.2, 0.5],
+    "loss_seed": [1, 7, 123],
 }
+#: every option away from its default: the base of the distinctness test's second half
+WITH_OPTIONS = dict(rti=True, contraction="sampled", clock="cost", time_budget=0.02,
+                    coordination="sensitivity", passes=3, coordination_tolerance=0.01,
+                    damping=0.5, latency=1, jitter=2, loss=0.1, loss_seed=9)
 
 
 def test_every_field_of_a_run_is_among_the_fields_the_distinctness_test_varies():
@@ -98,8 +110,7 @@ def test_two_runs_that_differ_in_any_one_field_have_different_ids(data):
     name = data.draw(st.sampled_from(sorted(OTHERS)))
     base = BASE
     if data.draw(st.booleans()):  # from a base with every option set, too
-        base = dataclasses.replace(BASE, rti=True, contraction="sampled", clock="cost",
-                                   time_budget=0.02)
+        base = dataclasses.replace(BASE, **WITH_OPTIONS)
     # another value; from the base with options, an option back at its default too
     value = data.draw(st.sampled_from([v for v in OTHERS[name] + [getattr(BASE, name)]
                                        if v != getattr(base, name)]))
@@ -117,3 +128,23 @@ def test_the_same_run_built_twice_has_the_same_id():
 def test_a_designs_runs_have_distinct_ids(design):
     runs = design.runs()
     assert len({r.run_id for r in runs}) == len(runs)
+
+
+def test_a_run_at_the_default_coordination_and_network_keeps_its_id():
+    """The coordination options enter a run's id only when set (old sweeps resume)."""
+    assert dataclasses.replace(BASE, coordination=None, passes=1, coordination_tolerance=None,
+                               damping=1.0, latency=0, jitter=0, loss=0.0,
+                               loss_seed=0).run_id == BASE.run_id
+    # SECOND's ids were pinned before these options existed, DMPC's and rDMPC's among them
+    assert {(r.controller, r.horizon, r.disturbance_scale): r.run_id
+            for r in dataclasses.replace(SECOND, passes=1, loss=0.0).runs()} == SECOND_IDS
+
+
+def test_the_coordination_options_reach_the_distributed_runs_only():
+    design = dataclasses.replace(SECOND, coordination="sensitivity-gauss-seidel", passes=3,
+                                 damping=0.5, loss=0.2)
+    for run, before in zip(design.runs(), SECOND.runs(), strict=True):
+        distributed = run.controller in ("dmpc", "rdmpc")
+        assert (run.run_id != before.run_id) == distributed, run.controller
+        assert (run.passes, run.loss, run.damping) == ((3, 0.2, 0.5) if distributed
+                                                       else (1, 0.0, 1.0))
