@@ -8,6 +8,8 @@ from sqpmpc.clock import CLOCKS
 from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import unknown_name
 
+from ..runs import RunConfig, check_coordination
+
 
 @dataclass(frozen=True)
 class Size:
@@ -25,10 +27,22 @@ class BenchConfig:
     rti: bool = False  #: item 2 also runs NMPC in the real-time iteration
     contraction: str = "sampled"  #: mDMPC's and rDMPC's contraction form in every item
     clock: str = "wall"  #: rDMPC's clock in every item: wall (real time) or cost
+    #: the distributed controllers' coordination and network in every item (docs/
+    #: coordination.md), as RunConfig's; the coordination item compares its own schemes
+    #: and pass counts under this network
+    coordination: str | None = RunConfig.coordination
+    passes: int = RunConfig.passes
+    coordination_tolerance: float | None = RunConfig.coordination_tolerance
+    damping: float = RunConfig.damping
+    latency: int = RunConfig.latency
+    jitter: int = RunConfig.jitter
+    loss: float = RunConfig.loss
+    loss_seed: int = RunConfig.loss_seed
 
     DERIVED = ("repeatable",)
 
     def __post_init__(self) -> None:
+        check_coordination(self)
         if self.contraction not in CONTRACTIONS:
             raise unknown_name("contraction form", self.contraction, CONTRACTIONS)
         if self.clock not in CLOCKS:

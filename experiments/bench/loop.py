@@ -20,7 +20,7 @@ from sqpmpc.controllers.base import shift
 from sqpmpc.simulation import SimulationResult
 
 from ..results import summarize
-from ..runs import RunConfig, run
+from ..runs import COORDINATION_FIELDS, DISTRIBUTED, RunConfig, run
 from .config import BenchConfig
 from .stats import Spread, spread_if_reported
 
@@ -144,10 +144,14 @@ def case_i(config: BenchConfig, controller: str, N: int, steps: int,
     """A Case I closed loop of an sqpmpc controller (:func:`experiments.runs.run`).
 
     ``run`` has the controller compute one command before step 0 and reset, so no step
-    pays for a compile; mDMPC and rDMPC take the bench's contraction, rDMPC its clock.
+    pays for a compile; mDMPC and rDMPC take the bench's contraction, rDMPC its clock,
+    the distributed controllers its coordination and network (``options`` override them).
     """
+    network = ({name: getattr(config, name) for name in COORDINATION_FIELDS}
+               if controller in DISTRIBUTED else {})
     return run(RunConfig(controller=controller, trajectory="sine", horizon=N, steps=steps,
-                         contraction=config.contraction, clock=config.clock, **options),
+                         contraction=config.contraction, clock=config.clock,
+                         **{**network, **options}),
                progress=tick)
 
 

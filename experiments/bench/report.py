@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .. import coordination as coordination_study
 from .item1_peers import PeerCase, Solver
 from .item2_scaling import Scaling, Series
 from .item3_backends import BackendRow
@@ -67,7 +68,7 @@ def markdown(r: BenchReport) -> str:
     for section in (peers(r.peers), scaling(r.scaling), backends(r.backends),
                     distributed(r.distributed), profile(r.profile), variants(r.variants),
                     hessians(r.mdmpc_hessians), interior_point(r.interior_point),
-                    cold_start(r.cold_start), acados(r.acados)):
+                    cold_start(r.cold_start), acados(r.acados), coordination(r.coordination)):
         lines += ["", *section]
     return "\n".join(lines) + "\n"
 
@@ -265,3 +266,14 @@ def acados(item: AcadosItem) -> list[str]:
                     "engine / acados own", "engine / acados from Python",
                     "SQP it/step engine / acados", "RMSE engine / acados (m)",
                     "max first-thrust gap (N)", "after 1 s (N)"], cells)]
+
+
+def coordination(rows: list[coordination_study.Row]) -> list[str]:
+    """Item 10, in the coordination study's table (docs/distributed.md, "Coordination")."""
+    return ["## Coordination schemes (Case I, DMPC; the gap to the centralized optimum per "
+            "step)", "",
+            "Per scheme and passes P a step: the last-10 s (or last third) mean position "
+            "error, the relative cost gap and |F(0) - F*(0)| per step (median, maximum), SQP "
+            "iterations per subproblem solve, safe fallbacks, communication rounds a step, and "
+            "the median ideal-parallel time per update (each pass's slowest solve, or every "
+            "solve in sequence).", "", *coordination_study.table(rows).splitlines()]

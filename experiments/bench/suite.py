@@ -20,6 +20,7 @@ from . import (
     item7_interior_point,
     item8_cold_start,
     item9_acados,
+    item10_coordination,
     plots,
     report,
 )
@@ -33,7 +34,7 @@ ITEMS = (("peers", item1_peers), ("horizon scaling", item2_scaling),
          ("backends", item3_backends), ("distributed", item4_distributed),
          ("profile", item5_profile), ("variants", item6_variants),
          ("interior point", item7_interior_point), ("cold start", item8_cold_start),
-         ("acados", item9_acados))
+         ("acados", item9_acados), ("coordination", item10_coordination))
 #: what the bar says while :func:`load_kernels` runs
 KERNELS = "loading the engine's kernels (a first compile takes minutes)"
 #: the steps of each closed loop in :func:`load_kernels`
@@ -92,8 +93,7 @@ def load_kernels(config: BenchConfig) -> None:
     engine says so on stderr). Not the cold start's child, nor acados' code generation:
     each item times those as its own.
     """
-    quick = BenchConfig(quick=True, rti=config.rti, contraction=config.contraction,
-                        clock=config.clock)
+    quick = replace(config, quick=True)
     for _, module in ITEMS:
         if module in (item8_cold_start, item9_acados):
             continue
@@ -106,7 +106,7 @@ def _report(config: BenchConfig, results: dict[str, Any]) -> BenchReport:
         machine(), config, results["peers"], results["horizon scaling"], results["backends"],
         results["distributed"], results["profile"], results["variants"]["variants"],
         results["variants"]["mdmpc_hessians"], results["interior point"],
-        results["cold start"], results["acados"])
+        results["cold start"], results["acados"], results["coordination"])
 
 
 def write(result: BenchReport, out: Path) -> None:

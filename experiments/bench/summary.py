@@ -8,6 +8,7 @@ import platform
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..coordination import Row as CoordinationRow
 from .config import BenchConfig
 from .item1_peers import PeerCase
 from .item2_scaling import Scaling
@@ -49,6 +50,7 @@ class BenchReport:
     interior_point: InteriorPoint
     cold_start: list[ColdStart]
     acados: AcadosItem
+    coordination: list[CoordinationRow]
 
 
 def machine() -> Machine:

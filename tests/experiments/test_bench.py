@@ -60,7 +60,7 @@ def test_every_item_is_written_with_the_machine_header(bench):
     out, report, data, _ = bench
     assert list(data) == ["machine", "config", "peers", "scaling", "backends", "distributed",
                           "profile", "variants", "mdmpc_hessians", "interior_point",
-                          "cold_start", "acados"]
+                          "cold_start", "acados", "coordination"]
     assert data["machine"]["cores"] >= 1 and data["machine"]["versions"]["osqp"]
     assert data["config"]["quick"] is True and data["config"]["clock"] == "wall"
     for name in ("bench.md", "horizon_scaling.png", "backends.png", "distributed.png",
@@ -68,7 +68,7 @@ def test_every_item_is_written_with_the_machine_header(bench):
         assert (out / name).exists()
     text = (out / "bench.md").read_text()
     headings = [line for line in text.splitlines() if line.startswith("## ")]
-    assert headings[0].startswith("## Peers") and headings[-1].startswith("## acados")
+    assert headings[0].startswith("## Peers") and headings[-1].startswith("## Coordination")
 
 
 def test_bench_json_is_strict_json_and_reads_back_as_the_same_rows(bench, tmp_path):
@@ -88,7 +88,7 @@ def test_the_bar_shows_every_item_and_phase_and_reaches_its_total(bench):
     for i, (title, _) in enumerate(ITEMS, 1):
         assert (f"[{i}/{len(ITEMS) + 1}] {title}:" in shown) == (title in bar.planned)
     assert "bench.json, bench.md" in shown and "plots" in shown
-    assert bar.descriptions[0].startswith("[0/10] loading the engine's kernels")
+    assert bar.descriptions[0].startswith(f"[0/{len(ITEMS) + 1}] loading the engine's kernels")
     # the clock restarts after the kernels load; then every unit of the plan, once
     assert bar.updates.index("reset") == 0
     assert all(n > 0 for n in bar.updates[1:]) and sum(bar.updates[1:]) == bar.total
@@ -163,8 +163,41 @@ def test_acados_is_one_line_when_it_is_not_installed(bench):
     out, report, _, _ = bench
     if report.acados.skipped is None:
         pytest.skip("acados is installed here: item 9 ran")
-    acados = (out / "bench.md").read_text().split("## acados")[1]
+    acados = (out / "bench.md").read_text().split("## acados")[1].split("\n## ")[0]
     assert acados.strip().count("\n") == 0 and "docs/acados.md" in acados
+
+
+def test_the_coordination_item_measures_each_schemes_gap_rounds_and_iterations(bench):
+    rows = bench[1].coordination
+    assert [(r.point.scheme, r.point.passes) for r in rows] == [
+        ("jacobi", 2), ("sensitivity-GS w=0.5", 2)]
+    jacobi, sensitivity = rows
+    # 2 parallel passes are 2 rounds; 2 passes of 3 solves in sequence, 6
+    assert (jacobi.rounds_per_step, sensitivity.rounds_per_step) == (2.0, 6.0)
+    for r in rows:
+        assert r.gap_max >= r.gap_median >= -1e-9  # F* is optimal to its tolerance
+        assert r.sqp_per_solve >= 1.0 and r.point.horizon == 5
+    text = (bench[0] / "bench.md").read_text()
+    assert text.count("| sine | 5 | ") == 2
+
+
+def test_the_bench_network_reaches_the_distributed_controllers_only(monkeypatch):
+    from experiments.bench import item10_coordination, loop
+
+    seen = []
+    monkeypatch.setattr(loop, "run", lambda config, progress=None: seen.append(config))
+    config = BenchConfig(quick=True, coordination="gauss-seidel", passes=2, latency=1,
+                         loss=0.2, loss_seed=3)
+    for controller in ("nmpc", "dmpc", "mdmpc"):
+        loop.case_i(config, controller, 5, 3)
+    nmpc, dmpc, mdmpc = seen
+    assert (nmpc.coordination, nmpc.passes, nmpc.latency, nmpc.loss) == (None, 1, 0, 0.0)
+    for c in (dmpc, mdmpc):
+        assert (c.coordination, c.passes, c.latency, c.loss, c.loss_seed) == (
+            "gauss-seidel", 2, 1, 0.2, 3)
+    points = item10_coordination.points(config)  # the item's own schemes, the bench's network
+    assert {(p.latency, p.loss, p.loss_seed) for p in points} == {(1, 0.2, 3)}
+    assert {p.scheme for p in points} == set(item10_coordination.QUICK_SCHEMES)
 
 
 @pytest.mark.slow
@@ -172,6 +205,7 @@ def test_the_full_benchmark_writes_every_item(tmp_path):
     """`sqpmpc bench` at full length (the quick version above runs by default)."""
     report = run_benchmarks(tmp_path, make_bar=RecordingBar)
     assert {r.N for r in report.distributed} == {3, 5, 10, 20, 40, 80}
+    assert {r.point.horizon for r in report.coordination} == {10, 20, 40}
     assert (tmp_path / "bench.md").exists()
 
 

@@ -235,6 +235,20 @@ def test_a_skipped_acados_is_one_line():
     assert lines == ["## acados: acados is skipped: ACADOS_SOURCE_DIR is not set"]
 
 
+def test_coordination_columns():
+    from experiments.coordination import Point, Row
+
+    row = Row(Point("eight", 20, "sensitivity w=0.5", 3, 0.05), 0.0123, 2.5e-3, 7.25e-3,
+              1.5, 6.75, 2.25, 4, 9.0, 1.375)
+    [cells] = table_with("\n".join(report.coordination([row])), "gap med")
+    assert cells == {"case": "eight", "N": "20", "scheme": "sensitivity w=0.5", "P": "3",
+                     "loss": "0.05", "err (m)": "0.0123", "gap med": "2.50e-03",
+                     "gap max": "7.25e-03", "dF0 med (N)": "1.5", "dF0 max (N)": "6.75",
+                     "SQP/solve": "2.25", "fallbacks": "4", "rounds": "9",
+                     "ideal-par ms": "1.4"}
+    assert from_json(Row, json.loads(json.dumps(as_json(row)))) == row
+
+
 def test_rows_go_to_json_with_their_ratios_and_come_back_equal():
     case = PeerCase("sine", 5, {Solver.ENGINE: solver_run(0.5), Solver.IPOPT: solver_run(2.0),
                                 Solver.ENGINE_RTI: solver_run(0.25)}, 0.1)
