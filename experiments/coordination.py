@@ -9,10 +9,14 @@ the steps that fell back to the safe command, the communication rounds per step,
 ideal-parallel time per update (ms, the only timing column). NMPC at the same N is the
 reference of the tracking goal.
 
-``--quick`` runs two short loops (Case I, N = 5, 20 steps), what
-``tests/experiments/test_coordination_study.py`` checks. ``--out FILE`` appends each row to a
-JSON-lines file as it finishes; ``--table FILE`` prints the table of such a file, and ``--figure
-PNG`` with it draws the median gap against N per scheme.
+Without options it runs the whole grid of issue 30 (:func:`grid`: both cases, N = 5, 10, 20,
+40, 1, 2, 3, 5 passes, each scheme, 0, 5 and 20% loss), the points of the issue's goals first
+(:func:`priority`). ``--out FILE`` appends each row to a JSON-lines file as it finishes and
+skips the points already in it, so an interrupted study resumes where it stopped; every
+column but ``ideal_parallel_wall_ms`` repeats bit for bit. ``--quick`` runs two short loops
+(Case I, N = 5, 20 steps), what ``tests/experiments/test_coordination_study.py`` checks.
+``--table FILE`` prints the table of such a file, and ``--figure PNG`` with it draws the
+median gap against N per scheme.
 """
 
 from __future__ import annotations
@@ -52,6 +56,9 @@ class Point:
     passes: int = 1
     loss: float = 0.0
     steps: int = STEPS
+    latency: int = 0  #: the network's latency and jitter (sampling periods)
+    jitter: int = 0
+    loss_seed: int = 0  #: of the network's draws
 
     def config(self) -> RunConfig:
         """The run of this point."""
@@ -61,7 +68,8 @@ class Point:
         _, coordination, damping = next(s for s in SCHEMES if s[0] == self.scheme)
         return RunConfig(controller="dmpc", trajectory=self.case, horizon=self.horizon,
                          steps=self.steps, coordination=coordination, passes=self.passes,
-                         damping=damping, loss=self.loss, diagnose_gap=True)
+                         damping=damping, loss=self.loss, latency=self.latency,
+                         jitter=self.jitter, loss_seed=self.loss_seed, diagnose_gap=True)
 
 
 @dataclass(frozen=True)
@@ -96,9 +104,13 @@ def _extra(stats, key: str) -> np.ndarray:
     return np.asarray(values, dtype=float) if values else np.full(1, math.nan)
 
 
-def measure(point: Point) -> Row:
-    """Run ``point`` and reduce it to a :class:`Row` (updates 2..K; step 1 solves (7))."""
-    result = run(point.config())
+def measure(point: Point, progress=None) -> Row:
+    """Run ``point`` and reduce it to a :class:`Row` (``progress(n)`` after each step)."""
+    return reduce(point, run(point.config(), progress=progress))
+
+
+def reduce(point: Point, result) -> Row:
+    """The :class:`Row` of ``point``'s closed loop (updates 2..K; step 1 solves (7))."""
     summary = summarize(result)
     stats = result.stats
     gap, first = _extra(stats, "gap_cost_rel"), _extra(stats, "gap_first_input")
@@ -111,12 +123,35 @@ def measure(point: Point) -> Row:
                _median(_extra(stats, "ideal_parallel_wall_ms")))
 
 
+#: The horizons, pass counts and loss of issue 30's goals
+GOAL_HORIZONS, GOAL_PASSES, GOAL_LOSS = (10, 20, 40), (1, 2, 3), 0.2
+
+
+def priority(point: Point) -> tuple:
+    """The order the study runs points in: the goals' first, then by horizon (cost).
+
+    First NMPC at the goals' horizons (the tracking goal's reference), then every scheme
+    with at most 3 passes at those horizons without loss (the gap goals), then with 20%
+    loss (the loss goal), then everything else; within each tier the short horizons first.
+    """
+    at_goal = point.horizon in GOAL_HORIZONS and point.passes in GOAL_PASSES
+    if point.scheme == "nmpc":
+        tier = 0 if point.horizon in GOAL_HORIZONS else 3
+    elif at_goal and point.loss == 0.0:
+        tier = 1
+    elif at_goal and point.loss == GOAL_LOSS:
+        tier = 2
+    else:
+        tier = 3
+    return tier, point.horizon, point.passes, point.loss, point.case, point.scheme
+
+
 def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES) -> list[Point]:
-    """NMPC at each (case, N), then every scheme, pass count and loss."""
+    """NMPC at each (case, N) and every scheme, pass count and loss, in :func:`priority` order."""
     points = [Point(c, N, "nmpc") for c in cases for N in horizons]
     points += [Point(c, N, label, P, p) for c in cases for N in horizons
                for label, _, _ in SCHEMES for P in passes for p in losses]
-    return points
+    return sorted(points, key=priority)
 
 
 def quick() -> list[Row]:
@@ -146,11 +181,51 @@ def table(rows: list[Row]) -> str:
 
 
 def read_rows(path: Path) -> list[Row]:
-    """The rows of a JSON-lines file written by ``--out``."""
+    """The rows of a JSON-lines file written by ``--out`` (none if it does not exist).
+
+    A last line without its newline is a row an interrupt cut short: it is left out, and
+    :func:`append_row` writes over it.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    text = path.read_text()
+    complete = text[:text.rfind("\n") + 1]
     rows = []
-    for line in Path(path).read_text().splitlines():
+    for line in complete.splitlines():
         data = json.loads(line)
         rows.append(Row(Point(**data.pop("point")), **data))
+    return rows
+
+
+def append_row(path: Path, row: Row) -> None:
+    """Append ``row`` to the JSON-lines file ``path``, after its last complete line."""
+    path = Path(path)
+    text = path.read_text() if path.exists() else ""
+    if not text.endswith("\n") and text:  # a row cut short by an interrupt
+        path.write_text(text[:text.rfind("\n") + 1])
+    with open(path, "a") as out:
+        out.write(json.dumps(asdict(row)) + "\n")
+        out.flush()
+
+
+def run_grid(points: list[Point], out: Path | None) -> list[Row]:
+    """Measure the ``points`` not yet in ``out``, appending each row as it finishes.
+
+    Returns every row of ``out`` (or of this call, without ``out``), in the file's order.
+    """
+    for point in points:  # a bad case, horizon or loss fails here, before any run
+        point.config()
+    done = read_rows(out) if out else []
+    have = {r.point for r in done}
+    rows = list(done)
+    for point in points:
+        if point in have:
+            continue
+        row = measure(point)
+        rows.append(row)
+        if out:
+            append_row(out, row)
     return rows
 
 
@@ -207,16 +282,10 @@ def main(argv: list[str] | None = None) -> None:
         print(table(quick()))
         return
     points = grid(list(args.cases), list(args.horizons), list(args.passes), list(args.losses))
-    rows = []
-    for point in points:
-        try:
-            row = measure(point)
-        except SQPMPCError as error:  # a bad case, horizon or loss: one line, exit 2
-            parser.exit(2, f"python -m experiments.coordination: {error}\n")
-        rows.append(row)
-        if args.out:
-            with open(args.out, "a") as out:
-                out.write(json.dumps(asdict(row)) + "\n")
+    try:
+        rows = run_grid(points, args.out)
+    except SQPMPCError as error:  # a bad case, horizon or loss: one line, exit 2
+        parser.exit(2, f"python -m experiments.coordination: {error}\n")
     print(table(rows))
 
 

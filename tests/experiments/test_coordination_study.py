@@ -1,8 +1,13 @@
 """The coordination study's quick version: the rows it reduces a closed loop to."""
 
+import dataclasses
 import math
 
-from experiments.coordination import Point, grid, quick, table
+import pytest
+
+from experiments.coordination import Point, Row, grid, measure, priority, quick, read_rows, table
+from experiments.results import is_timing
+from sqpmpc.errors import SQPMPCError
 
 
 def test_the_quick_study_measures_the_gap_rounds_and_iterations_of_each_loop():
@@ -21,4 +26,56 @@ def test_the_quick_study_measures_the_gap_rounds_and_iterations_of_each_loop():
 def test_the_grid_has_nmpc_once_per_case_and_horizon_and_every_scheme_point():
     points = grid(("sine",), (10,), (1, 3), (0.0, 0.2))
     assert points[0] == Point("sine", 10, "nmpc")
-    assert len(points) == 1 + 4 * 2 * 2
+    assert len(points) == len(set(points)) == 1 + 4 * 2 * 2
+
+
+def _row(point, error=0.001):
+    return Row(point, error, 1e-3, 2e-3, 0.5, 1.5, 2.0, 0, 3.0, 0.25)
+
+
+def test_the_grid_runs_the_goals_points_first():
+    points = grid()
+    assert len(points) == len(set(points)) == 2 * 4 + 2 * 4 * 4 * 4 * 3
+    tiers = [priority(p)[0] for p in points]
+    assert tiers == sorted(tiers)
+    first = points[:6]
+    assert {(p.scheme, p.horizon) for p in first} == {("nmpc", N) for N in (10, 20, 40)}
+    gap_goal = points[6:6 + 2 * 3 * 4 * 3]  # both cases, N = 10, 20, 40, each scheme, P <= 3
+    assert {(p.loss, p.passes <= 3, p.horizon in (10, 20, 40)) for p in gap_goal} == {
+        (0.0, True, True)}
+    assert {p.loss for p in points[len(first) + len(gap_goal):][:72]} == {0.2}
+
+
+def test_an_interrupted_grid_resumes_without_rerunning_a_finished_point(tmp_path, monkeypatch):
+    import experiments.coordination as study
+
+    measured = []
+    monkeypatch.setattr(study, "measure", lambda p: measured.append(p) or _row(p))
+    points = grid(("sine",), (5,), (1,), (0.0, 0.2))
+    out = tmp_path / "rows.jsonl"
+    whole = study.run_grid(points, out)
+    assert measured == points and [r.point for r in whole] == points
+    lines = out.read_text().splitlines(keepends=True)
+    out.write_text("".join(lines[:2]) + lines[2][:40])  # an interrupt in the third row's write
+    measured.clear()
+    again = study.run_grid(points, out)
+    assert measured == points[2:]  # the torn row is measured again, the two before it are not
+    assert out.read_text().splitlines(keepends=True) == lines and again == whole
+    assert read_rows(out) == whole
+
+
+def test_a_bad_point_fails_before_any_run(monkeypatch):
+    import experiments.coordination as study
+
+    monkeypatch.setattr(study, "measure", pytest.fail)
+    with pytest.raises(SQPMPCError, match="loss must be a probability"):
+        study.run_grid(grid(("sine",), (5,), (1,), (0.0, 1.5)), None)
+
+
+def test_a_closed_loop_repeats_its_row_but_the_timing_column():
+    point = Point("sine", 5, "sensitivity w=0.5", 2, 0.2, steps=6)
+    first, second = measure(point), measure(point)
+    assert dataclasses.replace(first, ideal_parallel_wall_ms=0.0) == dataclasses.replace(
+        second, ideal_parallel_wall_ms=0.0)
+    assert [f.name for f in dataclasses.fields(Row) if is_timing(f.name)] == [
+        "ideal_parallel_wall_ms"]
