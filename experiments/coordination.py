@@ -128,11 +128,11 @@ GOAL_HORIZONS, GOAL_PASSES, GOAL_LOSS = (10, 20, 40), (1, 2, 3), 0.2
 
 
 def priority(point: Point) -> tuple:
-    """The order the study runs points in: the goals' first, then by horizon (cost).
+    """The order the study runs points in: the goals' first, the short horizons first.
 
-    First NMPC at the goals' horizons (the tracking goal's reference), then every scheme
-    with at most 3 passes at those horizons without loss (the gap goals), then with 20%
-    loss (the loss goal), then everything else; within each tier the short horizons first.
+    First NMPC at the goals' horizons (the tracking goal's reference); then, horizon by
+    horizon, every scheme with at most 3 passes without loss (the gap goals), then with
+    20% loss (the loss goal); then everything else, by horizon.
     """
     at_goal = point.horizon in GOAL_HORIZONS and point.passes in GOAL_PASSES
     if point.scheme == "nmpc":
@@ -143,7 +143,9 @@ def priority(point: Point) -> tuple:
         tier = 2
     else:
         tier = 3
-    return tier, point.horizon, point.passes, point.loss, point.case, point.scheme
+    goal = tier in (1, 2)
+    return (tier if not goal else 1, point.horizon, tier, point.passes, point.loss, point.case,
+            point.scheme)
 
 
 def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES) -> list[Point]:

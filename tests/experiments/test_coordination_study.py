@@ -36,14 +36,17 @@ def _row(point, error=0.001):
 def test_the_grid_runs_the_goals_points_first():
     points = grid()
     assert len(points) == len(set(points)) == 2 * 4 + 2 * 4 * 4 * 4 * 3
-    tiers = [priority(p)[0] for p in points]
-    assert tiers == sorted(tiers)
+    keys = [priority(p) for p in points]
+    assert keys == sorted(keys)
     first = points[:6]
     assert {(p.scheme, p.horizon) for p in first} == {("nmpc", N) for N in (10, 20, 40)}
-    gap_goal = points[6:6 + 2 * 3 * 4 * 3]  # both cases, N = 10, 20, 40, each scheme, P <= 3
-    assert {(p.loss, p.passes <= 3, p.horizon in (10, 20, 40)) for p in gap_goal} == {
-        (0.0, True, True)}
-    assert {p.loss for p in points[len(first) + len(gap_goal):][:72]} == {0.2}
+    # then per N = 10, 20, 40: both cases, each scheme, P <= 3, without loss, then at 20%
+    for i, N in enumerate((10, 20, 40)):
+        block = points[6 + i * 48:6 + (i + 1) * 48]
+        assert [(p.horizon, p.passes <= 3, p.loss) for p in block] == [(N, True, 0.0)] * 24 + [
+            (N, True, 0.2)] * 24
+    assert all(p.horizon == 5 or p.passes == 5 or p.loss == 0.05
+               for p in points[6 + 3 * 48:] if p.scheme != "nmpc")
 
 
 def test_an_interrupted_grid_resumes_without_rerunning_a_finished_point(tmp_path, monkeypatch):
