@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sqpmpc.errors import SQPMPCError
+from sqpmpc.errors import SQPMPCError, unknown_name
 
 from .arguments import comma_list
 from .results import summarize
@@ -40,6 +40,9 @@ CASES = ("sine", "eight")
 SCHEMES = (("jacobi", "jacobi", 1.0), ("gauss-seidel", "gauss-seidel", 1.0),
            ("sensitivity w=0.5", "sensitivity", 0.5),
            ("sensitivity-GS w=0.5", "sensitivity-gauss-seidel", 0.5))
+#: Schemes outside the grid, for experiments on one setting (``--schemes``): the sensitivity
+#: scheme in sequence without damping
+VARIANTS = (("sensitivity-GS w=1", "sensitivity-gauss-seidel", 1.0),)
 HORIZONS = (5, 10, 20, 40)
 PASSES = (1, 2, 3, 5)
 LOSSES = (0.0, 0.05, 0.2)
@@ -52,7 +55,7 @@ class Point:
 
     case: str
     horizon: int
-    scheme: str  #: a label of :data:`SCHEMES`, or "nmpc"
+    scheme: str  #: a label of :data:`SCHEMES` or :data:`VARIANTS`, or "nmpc"
     passes: int = 1
     loss: float = 0.0
     steps: int = STEPS
@@ -65,7 +68,10 @@ class Point:
         if self.scheme == "nmpc":
             return RunConfig(controller="nmpc", trajectory=self.case, horizon=self.horizon,
                              steps=self.steps)
-        _, coordination, damping = next(s for s in SCHEMES if s[0] == self.scheme)
+        known = {label: (c, w) for label, c, w in SCHEMES + VARIANTS}
+        if self.scheme not in known:
+            raise unknown_name("scheme", self.scheme, ["nmpc", *known])
+        coordination, damping = known[self.scheme]
         return RunConfig(controller="dmpc", trajectory=self.case, horizon=self.horizon,
                          steps=self.steps, coordination=coordination, passes=self.passes,
                          damping=damping, loss=self.loss, latency=self.latency,
@@ -148,11 +154,17 @@ def priority(point: Point) -> tuple:
             point.scheme)
 
 
-def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES) -> list[Point]:
-    """NMPC at each (case, N) and every scheme, pass count and loss, in :func:`priority` order."""
-    points = [Point(c, N, "nmpc") for c in cases for N in horizons]
+def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES,
+         schemes=None) -> list[Point]:
+    """NMPC at each (case, N) and every scheme, pass count and loss, in :func:`priority` order.
+
+    ``schemes``: labels of :data:`SCHEMES` or :data:`VARIANTS` (default: every one of
+    SCHEMES); "nmpc" among them for NMPC (always there by default).
+    """
+    labels = ["nmpc", *(s[0] for s in SCHEMES)] if schemes is None else list(schemes)
+    points = [Point(c, N, "nmpc") for c in cases for N in horizons if "nmpc" in labels]
     points += [Point(c, N, label, P, p) for c in cases for N in horizons
-               for label, _, _ in SCHEMES for P in passes for p in losses]
+               for label in labels if label != "nmpc" for P in passes for p in losses]
     return sorted(points, key=priority)
 
 
@@ -273,6 +285,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--horizons", type=comma_list(int, "--horizons"), default=HORIZONS)
     parser.add_argument("--passes", type=comma_list(int, "--passes"), default=PASSES)
     parser.add_argument("--losses", type=comma_list(float, "--losses"), default=LOSSES)
+    parser.add_argument("--schemes", type=comma_list(str, "--schemes"), default=None,
+                        help="labels of SCHEMES or VARIANTS, and nmpc (default: the grid's)")
     args = parser.parse_args(argv)
     if args.table:
         rows = read_rows(args.table)
@@ -283,8 +297,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.quick:
         print(table(quick()))
         return
-    points = grid(list(args.cases), list(args.horizons), list(args.passes), list(args.losses))
     try:
+        points = grid(list(args.cases), list(args.horizons), list(args.passes),
+                      list(args.losses), args.schemes)
         rows = run_grid(points, args.out)
     except SQPMPCError as error:  # a bad case, horizon or loss: one line, exit 2
         parser.exit(2, f"python -m experiments.coordination: {error}\n")

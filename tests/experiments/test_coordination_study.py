@@ -82,3 +82,12 @@ def test_a_closed_loop_repeats_its_row_but_the_timing_column():
         second, ideal_parallel_wall_ms=0.0)
     assert [f.name for f in dataclasses.fields(Row) if is_timing(f.name)] == [
         "ideal_parallel_wall_ms"]
+
+
+def test_a_variant_scheme_is_chosen_by_label_and_an_unknown_one_is_refused():
+    [point] = grid(("sine",), (5,), (2,), (0.0,), ["sensitivity-GS w=1"])
+    config = point.config()
+    assert (config.coordination, config.damping, config.passes) == (
+        "sensitivity-gauss-seidel", 1.0, 2)
+    with pytest.raises(SQPMPCError, match="unknown scheme 'admm'; expected one of: nmpc"):
+        Point("sine", 5, "admm").config()
