@@ -53,6 +53,10 @@ class Coordination:
     #: rho >= 0 (1/N^2 in the cost's units): each subproblem's cost gains
     #: ``rho ||F_j - F_j_hat||^2``, a proximal term that vanishes at a fixed point
     proximal: float = 0.0
+    #: each subproblem weights its states as the centralized problem does (Q' and P' on
+    #: them: the kinematic states x, y, psi three times), so that its curvature through
+    #: them is J's; a sensitivity scheme only, whose term then matches J's gradient
+    centralized_weights: bool = False
 
     def __post_init__(self) -> None:
         if self.scheme not in COORDINATIONS:
@@ -64,6 +68,10 @@ class Coordination:
             raise InvalidParameterError(
                 f"damping must be in (0, 1], got {self.damping!r}; 1 is undamped")
         positive_float(self.proximal, "proximal weight rho", allow_zero=True)
+        if self.centralized_weights and not self.sensitivity:
+            raise InvalidParameterError(
+                f"centralized weights change the fixed point of {self.scheme!r}; they need a "
+                f"sensitivity scheme ({', '.join(SENSITIVITY_SCHEMES)})")
 
     @property
     def sensitivity(self) -> bool:
@@ -162,34 +170,55 @@ class CentralizedCost:
         return result.U, result
 
 
+def subsystem_weights(vehicle: Vehicle, sub: Subsystem,
+                      centralized: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q_j, P_j)`` of subsystem j's cost.
+
+    Its own rows of Q and P of (8), or with ``centralized`` the centralized problem's Q'
+    and P' on its states (the kinematic weights counted once per subsystem).
+    """
+    idx = np.ix_(sub.states, sub.states)
+    if not centralized:
+        return vehicle.Q[idx], vehicle.P[idx]
+    Q, P = np.zeros_like(vehicle.Q), np.zeros_like(vehicle.P)
+    for other in vehicle.subsystems:
+        own = np.ix_(other.states, other.states)
+        Q[own] += vehicle.Q[own]
+        P[own] += vehicle.P[own]
+    return Q[idx], P[idx]
+
+
 def subsystem_gradient(vehicle: Vehicle, sub: Subsystem, dynamics, x0, x_ref, u_ref,
-                       tau_hat, X_hat) -> np.ndarray:
+                       tau_hat, X_hat, weights=None) -> np.ndarray:
     """d Phi_j / d F_j, ``(N,)``: subsystem j's own cost against fixed assumed trajectories.
 
     ``dynamics`` is the subsystem's model (13b)-(15b); ``tau_hat``, ``X_hat`` the assumed
-    thrusts and states it sees, its own force ``tau_hat[:, j]``.
+    thrusts and states it sees, its own force ``tau_hat[:, j]``; ``weights`` its cost's
+    ``(Q_j, P_j)`` (default: :func:`subsystem_weights`, its own rows of (8)).
     """
     idx = np.asarray(sub.states)
     N = tau_hat.shape[0]
     params = np.ascontiguousarray(np.hstack([X_hat[:-1], tau_hat]))
     F = np.ascontiguousarray(tau_hat[:, sub.input:sub.input + 1])
     X, A, B = dynamics.linearize(np.ascontiguousarray(x0[idx]), F, params)
-    W = stage_weights(vehicle.Q[np.ix_(idx, idx)], vehicle.P[np.ix_(idx, idx)], N)
+    Q, P = weights or subsystem_weights(vehicle, sub)
+    W = stage_weights(Q, P, N)
     ref = np.zeros_like(F) if u_ref is None else u_ref
     return adjoint_gradient(X, A, B, F, x_ref[:, idx], ref, W, vehicle.r_weight)[:, 0]
 
 
 def sensitivity(central: CentralizedCost, sub: Subsystem, dynamics, x0, x_ref,
-                tau_hat, X_hat) -> np.ndarray:
+                tau_hat, X_hat, weights=None) -> np.ndarray:
     r"""g_j ``(N,)``: what subsystem j's cost gradient misses of the centralized one.
 
     :math:`g_j = \nabla_{F_j} J(\hat F) - \nabla_{F_j}\Phi_j(\hat F_j; \hat F)`, both at
     the plans ``tau_hat`` subsystem j holds: the other subsystems' cost sensitivities to
     F_j plus its own cost's through the others' states. The input-weight terms cancel, so
-    g_j does not depend on the reference input.
+    g_j does not depend on the reference input. ``weights``: subproblem j's ``(Q_j, P_j)``.
     """
     full = central.gradient(x0, tau_hat, x_ref)[:, sub.input]
-    own = subsystem_gradient(central.vehicle, sub, dynamics, x0, x_ref, None, tau_hat, X_hat)
+    own = subsystem_gradient(central.vehicle, sub, dynamics, x0, x_ref, None, tau_hat, X_hat,
+                             weights)
     return full - own
 
 

@@ -27,7 +27,13 @@ from ..validation import measurement, positive_float, positive_int
 from ..vehicle import LyapunovDesign, Reference, Subsystem, Vehicle
 from .base import Command, SafeCommand, StepStats, SubproblemStats, shift
 from .communication import Communication, Network
-from .coordination import CentralizedCost, Coordination, reference_with_terms, sensitivity
+from .coordination import (
+    CentralizedCost,
+    Coordination,
+    reference_with_terms,
+    sensitivity,
+    subsystem_weights,
+)
 from .nmpc import NMPC, controller_settings, subproblem_stats
 from .status import OK, RELAXED, Fallback, StepStatus, fallback
 
@@ -41,12 +47,16 @@ class _Subproblem:
 
     def __init__(self, vehicle: Vehicle, sub: Subsystem, horizon: int,
                  backend, settings, formulation: str, hessian: str,
-                 clock: Clock | None, proximal: float = 0.0) -> None:
+                 clock: Clock | None, proximal: float = 0.0,
+                 centralized_weights: bool = False) -> None:
         idx = np.asarray(sub.states)
         self.sub = sub
         self.idx = idx
-        self.ocp = OCP(vehicle.subsystem_dynamics(sub), horizon, vehicle.Q[np.ix_(idx, idx)],
-                       np.array([[vehicle.r_weight + proximal]]), vehicle.P[np.ix_(idx, idx)],
+        #: the cost's (Q_j, P_j): the subsystem's own rows of (8), or J's on its states
+        self.weights = subsystem_weights(vehicle, sub, centralized_weights)
+        Q, P = self.weights
+        self.ocp = OCP(vehicle.subsystem_dynamics(sub), horizon, Q,
+                       np.array([[vehicle.r_weight + proximal]]), P,
                        np.array([-vehicle.force_limit]), np.array([vehicle.force_limit]))
         self.solver = SQPSolver(self.ocp, backend, settings, formulation, hessian)
         self.solver.clock = clock
@@ -262,7 +272,7 @@ class _Distributed(ABC):
             self._problems[horizon] = [
                 _Subproblem(self.vehicle, sub, horizon, self.backend, self.settings,
                             self.formulation, self.hessian, self.clock,
-                            self.coordination.proximal)
+                            self.coordination.proximal, self.coordination.centralized_weights)
                 for sub in self.vehicle.subsystems]
         return self._problems[horizon]
 
@@ -355,7 +365,8 @@ class _Distributed(ABC):
         g = None
         if co.sensitivity:
             g = sensitivity(self.central_cost(step.times.size - 1), prob.sub,
-                            prob.solver.ocp.dynamics, step.x, step.x_ref, view, X_hat)
+                            prob.solver.ocp.dynamics, step.x, step.x_ref, view, X_hat,
+                            prob.weights)
         u_ref = reference_with_terms(self._reference_input(step, i), self.vehicle.r_weight, g,
                                      co.proximal, view[:, i])
         bounds, relaxed, record = self._box(step, i, first)

@@ -25,6 +25,7 @@ from sqpmpc.controllers.coordination import (
     reference_with_terms,
     sensitivity,
     subsystem_gradient,
+    subsystem_weights,
 )
 from sqpmpc.errors import InvalidParameterError, UnknownNameError
 from tests.controllers import oracle_subproblems as o
@@ -34,6 +35,9 @@ from tests.controllers import oracle_subproblems as o
 #: 1e-6; the fixed points reach 0.9e-6 to 4.8e-6 at these 10 states (docs/coordination.md),
 #: so the test holds what is reached, not the goal.
 KKT_TOL = 5e-6
+#: The same with the subproblems weighting their states as J does: 6.1e-6 reached at the
+#: state of its test (1.8e-6 there without), the goal of 1e-6 not met either.
+KKT_TOL_CENTRALIZED_WEIGHTS = 1e-5
 TIGHT = SQPSettings(max_iter=300, kkt_tol=1e-14, step_tol=1e-15, warn=False)
 PASSES = 300  #: enough for the damped iteration to stop at its tolerance
 #: Offsets of the measured state from the reference: m, m, rad, m/s, m/s, rad/s.
@@ -102,19 +106,21 @@ def stationarity(grad: np.ndarray, F: np.ndarray, limit: float) -> float:
     return float(res.max())
 
 
-def fixed_point(t, x, scheme="sensitivity-gauss-seidel"):
+def fixed_point(t, x, scheme="sensitivity-gauss-seidel", centralized_weights=False):
     vehicle, reference, law = setting()
     # DAQP: exact active sets, so each subproblem is solved to the SQP's tolerance; damped
     # by 0.5, the iteration converges at these states (undamped it need not, see
     # docs/coordination.md); the damped map has the same fixed points.
     dmpc = DMPC(vehicle, reference, horizon=N, law=law, settings=TIGHT, backend="daqp",
-                coordination=scheme, passes=PASSES, tolerance=1e-9, damping=0.5)
+                coordination=Coordination(scheme, PASSES, 1e-9, 0.5,
+                                          centralized_weights=centralized_weights))
     cmd = dmpc.command(t, x)
     return dmpc.last_step.solution, cmd.stats
 
 
 # -- the sensitivities against finite differences ----------------------------------------
-def test_the_sensitivities_are_the_finite_differences_of_the_costs():
+@pytest.mark.parametrize("centralized_weights", [False, True])
+def test_the_sensitivities_are_the_finite_differences_of_the_costs(centralized_weights):
     vehicle, reference, _ = setting()
     t, x = states(1, seed=3)[0]
     x_ref = reference.states(t + np.arange(N + 1) * vehicle.dt, x)
@@ -137,17 +143,25 @@ def test_the_sensitivities_are_the_finite_differences_of_the_costs():
         dyn, idx, i = vehicle.subsystem_dynamics(sub), list(sub.states), sub.input
         params = np.hstack([X_hat[:-1], F])
 
-        def phi(tau, dyn=dyn, idx=idx, params=params, i=i):  # against the fixed X_hat(F)
+        # the subsystem's own rows of (8), or the centralized Q', P' on its states: the
+        # kinematic weights x, y, psi three times (o.OWN_STATES: in each subsystem)
+        times = 3.0 if centralized_weights else 1.0
+        Q = np.diag([times * vehicle.Q[k, k] if k < 3 else vehicle.Q[k, k] for k in idx])
+        P = np.diag([times * vehicle.P[k, k] if k < 3 else vehicle.P[k, k] for k in idx])
+        weights = subsystem_weights(vehicle, sub, centralized_weights)
+        np.testing.assert_array_equal(weights[0], Q)
+        np.testing.assert_array_equal(weights[1], P)
+
+        def phi(tau, dyn=dyn, idx=idx, params=params, i=i, Q=Q, P=P):  # X_hat(F) fixed
             X = dyn.rollout(x[idx], np.ascontiguousarray(tau[:, i:i + 1]), params)
             e = X[1:] - x_ref[1:, idx]
-            Q, P = vehicle.Q[np.ix_(idx, idx)], vehicle.P[np.ix_(idx, idx)]
             return (sum(e[k] @ Q @ e[k] for k in range(N - 1)) + e[-1] @ P @ e[-1]
                     + vehicle.r_weight * np.sum(tau[:, i] ** 2))
 
-        own = subsystem_gradient(vehicle, sub, dyn, x, x_ref, None, F, X_hat)
+        own = subsystem_gradient(vehicle, sub, dyn, x, x_ref, None, F, X_hat, weights)
         own_fd = np.array([fd(phi, F, k, i) for k in range(N)])
         np.testing.assert_allclose(own, own_fd, rtol=1e-6, atol=1e-6 * np.abs(own).max())
-        g = sensitivity(central, sub, dyn, x, x_ref, F, X_hat)
+        g = sensitivity(central, sub, dyn, x, x_ref, F, X_hat, weights)
         np.testing.assert_allclose(g, numeric[:, i] - own_fd, atol=1e-5 * np.abs(grad).max())
         assert np.abs(g).max() > 1e-3 * np.abs(own).max()  # the scheme adds something
 
@@ -201,6 +215,15 @@ def test_the_sensitivity_fixed_point_meets_the_oracles_centralized_kkt_condition
     assert max(residuals) <= KKT_TOL, residuals
 
 
+def test_with_centralized_weights_the_fixed_point_is_still_a_centralized_kkt_point():
+    t, x = states(1, seed=5)[0]
+    F, stats = fixed_point(t, x, centralized_weights=True)
+    assert stats.extra["coordination_passes"] < PASSES
+    cost_grad, limit = oracle_problem(t, x)
+    assert stationarity(cost_grad(F.ravel())[1].reshape(N, 3), F, limit) <= (
+        KKT_TOL_CENTRALIZED_WEIGHTS)
+
+
 def test_the_jacobi_fixed_point_misses_the_centralized_kkt_conditions():
     t, x = states(1)[0]
     F, _ = fixed_point(t, x, scheme="gauss-seidel")
@@ -252,6 +275,8 @@ def test_the_paper_contraction_needs_the_sequence_and_bad_coordination_is_refuse
         Coordination("jacobi", damping=0.0)
     with pytest.raises(InvalidParameterError, match="passes"):
         Coordination("jacobi", passes=0)
+    with pytest.raises(InvalidParameterError, match="they need a sensitivity scheme"):
+        Coordination("gauss-seidel", centralized_weights=True)
 
 
 def test_latency_one_reproduces_the_delayed_neighbours_of_figs_11_12():
