@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +33,7 @@ from sqpmpc.errors import SQPMPCError, unknown_name
 
 from .arguments import comma_list
 from .results import summarize
-from .runs import RunConfig, run
+from .runs import RunConfig, build_controller, run
 
 CASES = ("sine", "eight")
 #: (label, coordination, damping): the schemes of the study
@@ -41,8 +41,14 @@ SCHEMES = (("jacobi", "jacobi", 1.0), ("gauss-seidel", "gauss-seidel", 1.0),
            ("sensitivity w=0.5", "sensitivity", 0.5),
            ("sensitivity-GS w=0.5", "sensitivity-gauss-seidel", 0.5))
 #: Schemes outside the grid, for experiments on one setting (``--schemes``): the sensitivity
-#: scheme in sequence without damping
-VARIANTS = (("sensitivity-GS w=1", "sensitivity-gauss-seidel", 1.0),)
+#: scheme in sequence without damping, and with the subproblems weighting their states as
+#: the centralized problem does (:data:`CENTRALIZED_WEIGHTS`), damped and not
+VARIANTS = (("sensitivity-GS w=1", "sensitivity-gauss-seidel", 1.0),
+            ("sensitivity-GS w=0.5 J-weights", "sensitivity-gauss-seidel", 0.5),
+            ("sensitivity-GS w=1 J-weights", "sensitivity-gauss-seidel", 1.0))
+#: The variants whose subproblems take J's weights Q', P' on their states
+#: (``Coordination(centralized_weights=True)``, docs/coordination.md)
+CENTRALIZED_WEIGHTS = ("sensitivity-GS w=0.5 J-weights", "sensitivity-GS w=1 J-weights")
 HORIZONS = (5, 10, 20, 40)
 PASSES = (1, 2, 3, 5)
 LOSSES = (0.0, 0.05, 0.2)
@@ -112,7 +118,16 @@ def _extra(stats, key: str) -> np.ndarray:
 
 def measure(point: Point, progress=None) -> Row:
     """Run ``point`` and reduce it to a :class:`Row` (``progress(n)`` after each step)."""
-    return reduce(point, run(point.config(), progress=progress))
+    make = _with_centralized_weights if point.scheme in CENTRALIZED_WEIGHTS else None
+    return reduce(point, run(point.config(), progress=progress, make_controller=make))
+
+
+def _with_centralized_weights(config: RunConfig, vehicle, reference, law):
+    """The run's controller, its subproblems weighting their states as J does."""
+    controller = build_controller(config, vehicle, reference, law)
+    # before its first step, which builds the subproblems from the coordination
+    controller.coordination = replace(controller.coordination, centralized_weights=True)
+    return controller
 
 
 def reduce(point: Point, result) -> Row:

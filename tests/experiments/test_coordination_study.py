@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from experiments.coordination import Point, Row, grid, measure, priority, quick, read_rows, table
@@ -91,3 +92,20 @@ def test_a_variant_scheme_is_chosen_by_label_and_an_unknown_one_is_refused():
         "sensitivity-gauss-seidel", 1.0, 2)
     with pytest.raises(SQPMPCError, match="unknown scheme 'admm'; expected one of: nmpc"):
         Point("sine", 5, "admm").config()
+
+
+def test_the_centralized_weights_variants_subproblems_weight_the_kinematic_states_thrice():
+    from experiments.coordination import _with_centralized_weights
+    from models.falcon import Backstepping, FalconReference, FalconVehicle
+    from models.trajectories import Sinusoid
+
+    vehicle = FalconVehicle()
+    reference = FalconReference(Sinusoid(), vehicle.parameters, duration=5.0)
+    point = Point("sine", 5, "sensitivity-GS w=1 J-weights", 2)
+    controller = _with_centralized_weights(point.config(), vehicle, reference,
+                                           Backstepping(reference, vehicle.parameters))
+    assert controller.coordination.centralized_weights
+    for prob in controller.problems(5):
+        own = vehicle.Q[np.ix_(prob.idx, prob.idx)]
+        kinematic = [k for k, state in enumerate(prob.idx) if state < 3]
+        assert np.diag(prob.ocp.Q)[kinematic].tolist() == (3 * np.diag(own)[kinematic]).tolist()
