@@ -258,14 +258,22 @@ def run_grid(points: list[Point], out: Path | None) -> list[Row]:
     return rows
 
 
+#: The figure's line style of each pass count
+PASS_STYLES = {1: ":", 2: "--", 3: "-", 5: "-."}
+
+
 def figure(rows: list[Row], path: Path) -> None:
-    """Median gap per step against N, one line per scheme and pass count, loss 0, per case."""
+    """Median gap per step against N at loss 0, per case: colour a scheme, style a pass count."""
+    from matplotlib.lines import Line2D
+
     from .plotting import plt, save_figure
 
     cases = [c for c in CASES if any(r.point.case == c for r in rows)]
-    keys = sorted({(r.point.scheme, r.point.passes) for r in rows if r.point.scheme != "nmpc"})
-    colours = {key: f"C{i}" for i, key in enumerate(keys)}
-    fig, axes = plt.subplots(1, len(cases), figsize=(5.0 * len(cases), 3.8), squeeze=False)
+    present = {r.point.scheme for r in rows}
+    schemes = [label for label, _, _ in SCHEMES + VARIANTS if label in present]
+    colours = {scheme: f"C{i}" for i, scheme in enumerate(schemes)}
+    fig, axes = plt.subplots(1, len(cases), figsize=(6.0 * len(cases), 4.6), squeeze=False,
+                             sharey=True)
     for ax, case in zip(axes[0], cases, strict=True):
         lines: dict[tuple[str, int], list[tuple[int, float]]] = {}
         for r in rows:
@@ -274,17 +282,21 @@ def figure(rows: list[Row], path: Path) -> None:
                 lines.setdefault((p.scheme, p.passes), []).append((p.horizon, r.gap_median))
         for (scheme, passes), points in sorted(lines.items()):
             points.sort()
-            ax.plot([n for n, _ in points], [g for _, g in points], marker="o",
-                    color=colours[scheme, passes], label=f"{scheme}, P = {passes}")
-        ax.axhline(1e-3, color="grey", linestyle=":", label="goal 1e-3")
-        ax.set_xticks(HORIZONS[1:])
-        ax.set(xlim=(5, 45), yscale="log", xlabel="horizon N",
-               ylabel="median relative cost gap per step",
-               title=f"{case}: gap to the centralized optimum")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+            ax.plot([n for n, _ in points], [g for _, g in points], marker="o", markersize=4,
+                    color=colours[scheme], linestyle=PASS_STYLES.get(passes, "-"))
+        ax.axhline(1e-3, color="grey", linewidth=0.8)
+        ax.text(5.2, 1.3e-3, "goal 1e-3", fontsize=8, color="grey")
+        ax.set_xscale("log")
+        ax.set_xticks(HORIZONS, [str(n) for n in HORIZONS])
+        ax.minorticks_off()
+        ax.set(yscale="log", xlabel="horizon N", title=f"{case}: gap to the centralized optimum")
+    axes[0][0].set_ylabel("median relative cost gap per step (loss 0)")
+    handles = [Line2D([], [], color=colours[s], marker="o", label=s) for s in schemes]
+    handles += [Line2D([], [], color="black", linestyle=style, label=f"P = {passes}")
+                for passes, style in PASS_STYLES.items()]
+    fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     save_figure(fig, Path(path).with_suffix(""))
-    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -293,7 +305,8 @@ def main(argv: list[str] | None = None) -> None:
                                      description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="two short loops")
     parser.add_argument("--out", type=Path, help="append each row to this JSON-lines file")
-    parser.add_argument("--table", type=Path, help="print the table of a JSON-lines file")
+    parser.add_argument("--table", type=comma_list(Path, "--table"),
+                        help="print the table of JSON-lines files (comma-separated)")
     parser.add_argument("--figure", type=Path,
                         help="with --table: also draw the gap figure into this PNG")
     parser.add_argument("--cases", type=comma_list(str, "--cases"), default=CASES)
@@ -304,7 +317,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="labels of SCHEMES or VARIANTS, and nmpc (default: the grid's)")
     args = parser.parse_args(argv)
     if args.table:
-        rows = read_rows(args.table)
+        rows = [row for path in args.table for row in read_rows(path)]
         print(table(rows))
         if args.figure:
             figure(rows, args.figure)
