@@ -26,6 +26,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -259,7 +260,7 @@ def run_grid(points: list[Point], out: Path | None) -> list[Row]:
 
 
 #: The figure's line style of each pass count
-PASS_STYLES = {1: ":", 2: "--", 3: "-", 5: "-."}
+PASS_STYLES: dict[int, Any] = {1: ":", 2: "--", 3: "-", 5: "-."}
 
 
 def figure(rows: list[Row], path: Path) -> None:
