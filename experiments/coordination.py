@@ -147,6 +147,9 @@ def reduce(point: Point, result) -> Row:
 
 #: The horizons, pass counts and loss of issue 30's goals
 GOAL_HORIZONS, GOAL_PASSES, GOAL_LOSS = (10, 20, 40), (1, 2, 3), 0.2
+#: The order of the pass counts within a horizon: the goal's most passes first (the
+#: sensitivity scheme's best chance), then Algorithm 1's single pass
+PASS_ORDER = {3: 0, 1: 1, 2: 2}
 
 
 def priority(point: Point) -> tuple:
@@ -154,7 +157,7 @@ def priority(point: Point) -> tuple:
 
     First NMPC at the goals' horizons (the tracking goal's reference); then, horizon by
     horizon, every scheme with at most 3 passes without loss (the gap goals), then with
-    20% loss (the loss goal); then everything else, by horizon.
+    20% loss (the loss goal), each in :data:`PASS_ORDER`; then everything else, by horizon.
     """
     at_goal = point.horizon in GOAL_HORIZONS and point.passes in GOAL_PASSES
     if point.scheme == "nmpc":
@@ -166,8 +169,8 @@ def priority(point: Point) -> tuple:
     else:
         tier = 3
     goal = tier in (1, 2)
-    return (tier if not goal else 1, point.horizon, tier, point.passes, point.loss, point.case,
-            point.scheme)
+    return (tier if not goal else 1, point.horizon, tier, PASS_ORDER.get(point.passes, 9),
+            point.passes, point.loss, point.case, point.scheme)
 
 
 def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES,
