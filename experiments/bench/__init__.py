@@ -2,8 +2,9 @@
 
 The engine against its peers on the identical OCP, horizon scaling, QP backends, the
 distributed controllers against the centralized one, where the time goes, engine
-variants, interior-point iterations against (9), the cold start and acados: one module
-per item, ``item1_peers`` to ``item9_acados``, in the order they run and are reported.
+variants, interior-point iterations against (9), the cold start, acados and the
+coordination schemes' gap to the centralized optimum: one module per item, ``item1_peers``
+to ``item10_coordination``, in the order they run and are reported.
 :func:`run_benchmarks` writes ``DIR/bench.json``, ``DIR/bench.md`` and the plots.
 
 Nothing is imported here until asked for, so that the cold start's child process
