@@ -213,6 +213,47 @@ def table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+def goals(rows: list[Row]) -> str:
+    """The markdown table of issue 30's goals: per case, N and scheme, the P <= 3 cells.
+
+    The median gap at 1, 2, 3 passes (loss 0), the error at 3 passes against NMPC's, and
+    the largest error at 20% loss over 1-3 passes; "not run" for a cell without its row.
+    """
+    by = {(r.point.case, r.point.horizon, r.point.scheme, r.point.passes, r.point.loss): r
+          for r in rows}
+    present = {r.point.scheme for r in rows}
+    labels = [label for label, _, _ in SCHEMES + VARIANTS if label in present]
+    lines = ["| case | N | scheme | gap med P=1 | P=2 | P=3 | err P=3 (m) | / NMPC's "
+             "| max err at 20% loss, P<=3 (m) |", "|---|---|---|---|---|---|---|---|---|"]
+    for case in CASES:
+        for N in GOAL_HORIZONS:
+            nmpc = by.get((case, N, "nmpc", 1, 0.0))
+            for label in labels:
+                cells = [by.get((case, N, label, P, 0.0)) for P in GOAL_PASSES]
+                lossy = [by.get((case, N, label, P, GOAL_LOSS)) for P in GOAL_PASSES]
+                if not any(cells + lossy):
+                    continue
+                gaps = [_cell(c.gap_median, ".2e") if c else "not run" for c in cells]
+                last = cells[-1]
+                ratio = (_cell(last.error_m / nmpc.error_m, ".2f") if last and nmpc
+                         else "not run")
+                lines.append(f"| {case} | {N} | {label} | {' | '.join(gaps)} "
+                             f"| {_cell(last.error_m, '.3g') if last else 'not run'} "
+                             f"| {ratio} | {_worst(lossy)} |")
+    return "\n".join(lines)
+
+
+def _worst(lossy: list[Row | None]) -> str:
+    """The largest error of the rows run, with their pass counts if some were not run."""
+    run_ = [(P, r) for P, r in zip(GOAL_PASSES, lossy, strict=True) if r is not None]
+    if not run_:
+        return "not run"
+    worst = _cell(max(r.error_m for _, r in run_), ".3g")
+    if len(run_) == len(lossy):
+        return worst
+    return f"{worst} (P = {', '.join(str(P) for P, _ in run_)} only)"
+
+
 def read_rows(path: Path) -> list[Row]:
     """The rows of a JSON-lines file written by ``--out`` (none if it does not exist).
 
@@ -311,6 +352,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, help="append each row to this JSON-lines file")
     parser.add_argument("--table", type=comma_list(Path, "--table"),
                         help="print the table of JSON-lines files (comma-separated)")
+    parser.add_argument("--goals", action="store_true",
+                        help="with --table: print the table of issue 30's goals instead")
     parser.add_argument("--figure", type=Path,
                         help="with --table: also draw the gap figure into this PNG")
     parser.add_argument("--cases", type=comma_list(str, "--cases"), default=CASES)
@@ -322,7 +365,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.table:
         rows = [row for path in args.table for row in read_rows(path)]
-        print(table(rows))
+        print(goals(rows) if args.goals else table(rows))
         if args.figure:
             figure(rows, args.figure)
         return

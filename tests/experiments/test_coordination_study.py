@@ -109,3 +109,17 @@ def test_the_centralized_weights_variants_subproblems_weight_the_kinematic_state
         own = vehicle.Q[np.ix_(prob.idx, prob.idx)]
         kinematic = [k for k, state in enumerate(prob.idx) if state < 3]
         assert np.diag(prob.ocp.Q)[kinematic].tolist() == (3 * np.diag(own)[kinematic]).tolist()
+
+
+def test_the_goals_table_holds_the_goal_cells_and_names_those_not_run():
+    from experiments.coordination import goals
+
+    rows = [_row(Point("sine", 10, "nmpc"), error=0.002),
+            _row(Point("sine", 10, "jacobi", 1)), _row(Point("sine", 10, "jacobi", 3), 0.003),
+            _row(Point("sine", 10, "jacobi", 2, 0.2), error=0.004),
+            _row(Point("sine", 5, "jacobi", 3))]  # N = 5 is no goal's
+    text = goals(rows).splitlines()
+    assert len(text) == 3  # header, rule, sine N = 10 jacobi
+    cells = [c.strip() for c in text[2].strip("|").split("|")]
+    assert cells == ["sine", "10", "jacobi", "1.00e-03", "not run", "1.00e-03", "0.003", "1.50",
+                     "0.004 (P = 2 only)"]
