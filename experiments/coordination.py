@@ -157,7 +157,8 @@ def priority(point: Point) -> tuple:
 
     First NMPC at the goals' horizons (the tracking goal's reference); then, horizon by
     horizon, every scheme with at most 3 passes without loss (the gap goals), then with
-    20% loss (the loss goal), each in :data:`PASS_ORDER`; then everything else, by horizon.
+    20% loss (the loss goal), each in :data:`PASS_ORDER` and the sensitivity schemes
+    first (the gap goal's); then everything else, by horizon.
     """
     at_goal = point.horizon in GOAL_HORIZONS and point.passes in GOAL_PASSES
     if point.scheme == "nmpc":
@@ -169,8 +170,11 @@ def priority(point: Point) -> tuple:
     else:
         tier = 3
     goal = tier in (1, 2)
+    rank = [label for label, _, _ in SCHEMES][::-1]  # the sensitivity schemes first
     return (tier if not goal else 1, point.horizon, tier, PASS_ORDER.get(point.passes, 9),
-            point.passes, point.loss, point.case, point.scheme)
+            point.passes, point.loss,
+            rank.index(point.scheme) if point.scheme in rank else len(rank), point.scheme,
+            point.case)
 
 
 def grid(cases=CASES, horizons=HORIZONS, passes=PASSES, losses=LOSSES,
