@@ -23,6 +23,7 @@ from enum import Enum
 import numpy as np
 from numba import njit
 
+from . import closed_loop
 from .ccall import c_function
 from .condensing import condense, cost
 from .qp.osqp_c import finite_problem
@@ -49,8 +50,7 @@ class SQPStatus(Enum):
     @property
     def usable(self) -> bool:
         """True if U is feasible and at least as good as the (feasible) initial guess."""
-        return self in (SQPStatus.CONVERGED, SQPStatus.MINIMAL_STEP, SQPStatus.MAX_ITERATIONS,
-                        SQPStatus.LINE_SEARCH_FAILED, SQPStatus.DEADLINE)
+        return self.code in USABLE
 
     @property
     def code(self) -> int:
@@ -73,6 +73,8 @@ QP_FAILED = SQPStatus.QP_FAILED.code
 NUMERICAL_ERROR = SQPStatus.NUMERICAL_ERROR.code
 STOPPED_AT_DEADLINE = SQPStatus.DEADLINE.code
 RUNNING = -1
+#: The codes of the usable statuses (:attr:`SQPStatus.usable`, and compiled code's test).
+USABLE = (CONVERGED, MINIMAL_STEP, MAX_ITERATIONS, LINE_SEARCH_FAILED, STOPPED_AT_DEADLINE)
 # What ended a MINIMAL_STEP solve (for its message).
 STEP_SMALL, DECREASE_ROUNDING, STEP_AFTER_SEARCH, STALLED = range(4)
 # How a solve's deadline is read: none, the wall clock, or the time a cost clock charges.
@@ -347,11 +349,44 @@ def _start_at_guess(ws):
 
 @njit(cache=True, nogil=True)
 def begin(ws):
-    """Start a solve at the guess: its feasibility, its linearization and its QP."""
+    """Start a solve at the guess: its feasibility, its linearization and its QP.
+
+    A controller's step (the ``closed_loop`` record active) starts from its warm start
+    and, if it ends here, settles (:func:`_end_step`).
+    """
+    stepping = ws.closed_loop[0].active
+    if stepping:  # the warm start: the shifted previous plan (16), else the guess given
+        if ws.closed_loop[0].has_previous:
+            closed_loop.shift_into(ws.guess, ws.previous)
+        copy_into(ws.U, ws.guess)
     _start_at_guess(ws)
     _, _, finite = _linearize_qp(ws)
     if not (finite and _all_finite(ws.grad)):
         ws.state[0].status = NUMERICAL_ERROR
+    if stepping and ws.state[0].status != RUNNING:
+        _end_step(ws, np.int64(-1), ws.U, np.bool_(False))  # typed as settle_entry's
+
+
+# -- a controller's step around the solve (sqpmpc.closed_loop) -----------------------------
+@njit(cache=True, nogil=True)
+def _end_step(ws, reason, U, values_only):
+    """Settle a step on its solve's ``U``, and its safe command's values (or only these).
+
+    ``reason`` is a refusal code of :mod:`sqpmpc.closed_loop`; -1: test ``U`` and the
+    solve's status. ``values_only``: the auxiliary law's thrusts are in ``chosen``.
+    """
+    cl = ws.closed_loop[0]
+    if not values_only:
+        if reason < 0:
+            usable = False
+            for code in USABLE:
+                usable = usable or ws.state[0].status == code
+            reason = closed_loop.refusal(usable, U, cl.limit)
+        closed_loop.settle(cl, reason, U, ws.guess, ws.previous, ws.chosen, ws.computed)
+    if not cl.needs_law or values_only:
+        cl.excess = closed_loop.safe_values(ws.chosen, ws.computed, cl.has_computed,
+                                            ws.chosen[:0], np.inf, cl.limit, ws.command_map,
+                                            ws.thrusts, ws.tau)
 
 
 @njit(cache=True, nogil=True)
@@ -455,8 +490,16 @@ def after_qp(ws, usable, qp_iterations, has_duals):
     if the step is not finite, at a stationary point or a rounding-sized decrease, if the
     line search fails or a stop test holds; else linearizes at the new iterate and writes
     the next QP. Returns whether the QP's step was usable (its duals then warm-start the
-    next QP).
+    next QP). A controller's step settles as its solve ends (:func:`_end_step`).
     """
+    kept = _after_qp(ws, usable, qp_iterations, has_duals)
+    if ws.closed_loop[0].active and ws.state[0].status != RUNNING:
+        _end_step(ws, np.int64(-1), ws.U, np.bool_(False))  # typed as settle_entry's
+    return kept
+
+
+@njit(cache=True, nogil=True)
+def _after_qp(ws, usable, qp_iterations, has_duals):
     st = ws.state[0]
     ws.qp_iters[st.iteration] = qp_iterations
     st.iteration += 1
@@ -580,6 +623,12 @@ def rti_shift_entry(ws):
 def rti_step_entry(ws, usable, qp_iterations, has_duals):
     """:func:`rti_step`, for Python callers."""
     return rti_step(ws, usable, qp_iterations, has_duals)
+
+
+@njit(cache=True, nogil=True)
+def settle_entry(ws, reason, U, values_only):
+    """:func:`_end_step` on a plan ``U`` (N, nu), for Python callers."""
+    _end_step(ws, reason, U, values_only)
 
 
 @njit(cache=True, nogil=True)

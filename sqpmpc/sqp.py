@@ -22,6 +22,7 @@ from . import kernel
 from .callbacks import PythonKernels
 from .ccall import monotonic_clock
 from .clock import Clock
+from .closed_loop import CLOSED_LOOP
 from .compiled import CompiledDAQP, CompiledSQP, c_api_reason, compiled_unavailable
 from .dynamics import CompiledDynamics, CompiledKernels
 from .errors import DimensionError, InvalidParameterError, unknown_name
@@ -33,7 +34,7 @@ from .plain import PlainSQP
 from .qp import DAQPBackend, OSQPBackend, QPBackend, daqp_c, make_backend
 from .sparse import SparseStructure
 from .validation import positive_float, positive_int
-from .workspace import OPTIONS, SETTINGS, STATE, Outcome, WorkspaceArrays
+from .workspace import OPTIONS, SETTINGS, STATE, Outcome, WorkspaceArrays, entry_point
 
 __all__ = ["HESSIANS", "SQPConvergenceWarning", "SQPResult", "SQPSettings", "SQPSolver",
            "SQPStatus", "Timings", "solve"]
@@ -246,6 +247,11 @@ class SQPSolver:
         #: seconds by phase summed over the solves since :meth:`track_phases`, else None
         self.phase_totals: dict[str, float] | None = None
         self._prepared = False  #: whether the workspace holds an RTI preparation
+        #: a controller's thrust limit (N) and B of (5), once attached (attach_command)
+        self._command: tuple[float, np.ndarray] | None = None
+        self._flags: dict[str, np.ndarray] = {}
+        self.command = np.zeros(0)  #: an attached solver's last command, [thrusts, tau]
+        self._options_of: tuple | None = None  #: (max_iter, deadline) the options record holds
         self._capacity = self.settings.max_iter  #: QPs a solve may take before re-packing
         self._arrays = self._allocate()  #: the workspace's arrays, by name
         self._defaults = set(_DEFAULTS)  #: the optional inputs that hold their defaults
@@ -339,6 +345,39 @@ class SQPSolver:
             lower=f(rows), upper=f(rows), H=H, A_values=A_values, sensitivity=sensitivity,
             q_prepared=f(n_var))
 
+    def _attach(self, arrays: WorkspaceArrays) -> None:
+        """Size the closed-loop arrays of ``arrays`` for the attached command, if any."""
+        if self._command is None:
+            return
+        limit, command_map = self._command
+        N, nu = self.ocp.horizon, self.ocp.nu
+        arrays.closed_loop[0]["limit"] = limit
+        arrays.guess, arrays.previous = np.zeros((N, nu)), np.zeros((N, nu))
+        arrays.computed, arrays.chosen = np.zeros(nu), np.zeros(nu)
+        #: the command, [thrusts, tau]: one array, so that a step copies it out at once
+        self.command = np.zeros(nu + command_map.shape[0])
+        arrays.thrusts, arrays.tau = self.command[:nu], self.command[nu:]
+        arrays.command_map = command_map
+        #: views of the closed-loop record's fields, read and written without a record
+        self._flags = {name: arrays.closed_loop[name] for name in CLOSED_LOOP.names}
+
+    def attach_command(self, limit: float, command_map: np.ndarray) -> None:
+        """Make the solver a controller's: :meth:`step` then settles its command.
+
+        ``limit`` bounds each input of the command (|u_i| <= limit) and ``command_map``,
+        ``(n_force, nu)``, maps it to the command's generalized force (tau = B u, (5)).
+        Loads the compiled calls that a step's Python side needs (nothing runs).
+        """
+        command_map = np.ascontiguousarray(command_map, dtype=np.float64)
+        if command_map.ndim != 2 or command_map.shape[1] != self.ocp.nu:
+            raise DimensionError(f"command_map must have shape (n_force, {self.ocp.nu}), got "
+                                 f"{command_map.shape}; pass B of tau = B u")
+        self._command = (positive_float(limit, "limit"), command_map)
+        self._attach(self._arrays)
+        self._driver.repack()
+        ws = self._driver.ws
+        self._settle = entry_point(kernel.settle_entry, ws, 0, self._arrays.U, False)
+
     def reset(self) -> None:
         """Forget what earlier solves left: the next solve is a fresh solver's, bit for bit.
 
@@ -351,6 +390,8 @@ class SQPSolver:
             reset()
         self._prepared = False
         self._arrays = self._allocate()
+        self._attach(self._arrays)
+        self._options_of = None
         self._defaults = set(_DEFAULTS)
         self._driver = self._new_driver()
 
@@ -388,6 +429,107 @@ class SQPSolver:
         self._prepared = False
         self._driver.solve()
         return self._finish(t_start, max_iter, rti=False)
+
+    # -- a controller's step (attach_command) ------------------------------------------
+    def step(self, x0: np.ndarray, x_ref: np.ndarray, guess: np.ndarray | None) -> None:
+        """One solve as a controller's step, settled in the same compiled call.
+
+        ``x0`` is a finite float64 array of ``nx`` entries (the controller checked it),
+        ``x_ref`` the reference ``(N + 1, nx)``; ``guess`` the warm start when the solver
+        holds no previous plan (:attr:`has_previous`), else None: the step shifts that
+        plan (16). The solve ends as :meth:`solve` would from that guess (the defaults of
+        the optional inputs, settings.max_iter, no deadline, no clock charged); then
+        :func:`sqpmpc.closed_loop.settle` chooses the command and
+        :func:`~sqpmpc.closed_loop.safe_values` clips and allocates it: read them with
+        :meth:`step_outcome`, :attr:`command_thrusts` and :attr:`command_tau`. On the
+        plain path a backend error propagates; :meth:`settle` then settles the step.
+        """
+        t_start = time.perf_counter()
+        a = self._arrays
+        if x_ref.shape != a.x_ref.shape:
+            raise DimensionError(f"x_ref must have shape {a.x_ref.shape} for this OCP, got "
+                                 f"{x_ref.shape}; pass the reference at N + 1 times")
+        a.x0[:] = x0
+        a.x_ref[:] = x_ref
+        if guess is not None:
+            _write(a.guess, guess, "guess")
+        if len(self._defaults) != len(_DEFAULTS):
+            self._load(x0, x_ref, None, None, None, None, None, False, None)
+        if self._options_of != (self.settings.max_iter, None):
+            self._options(self.settings.max_iter, None)
+        self._prepared = False
+        active = self._flags["active"]
+        active[0] = True
+        try:
+            self._driver.solve()
+        finally:
+            active[0] = False
+        if self.phase_totals is not None:
+            self._timings(t_start, float(a.state[0]["qp_seconds"]))
+
+    def settle(self, reason: int, U: np.ndarray | None = None) -> None:
+        """Settle a step whose solve Python ended (a backend error, an RTI feedback).
+
+        ``reason`` is a code of :mod:`sqpmpc.closed_loop`; -1: test the plan ``U`` (by
+        default the workspace's iterate) and the last solve's status.
+        """
+        a = self._arrays
+        if U is None:
+            U = a.U
+        elif np.shape(U) != a.U.shape:
+            raise DimensionError(f"U must have shape {a.U.shape}, got {np.shape(U)}")
+        self._settle(self._driver.ws, reason, np.ascontiguousarray(U, np.float64), False)
+
+    def command_values(self, thrusts: np.ndarray) -> float:
+        """Clip and allocate ``thrusts`` (the auxiliary law's) as the step's command; its excess."""
+        _write(self._arrays.chosen, thrusts, "thrusts")
+        self._settle(self._driver.ws, 0, self._arrays.U, True)
+        return float(self._flags["excess"][0])
+
+    def step_outcome(self) -> tuple[int, bool, float]:
+        """The last step's ``(refusal code, needs_law, excess)`` (sqpmpc.closed_loop)."""
+        flags = self._flags
+        return int(flags["refusal"][0]), bool(flags["needs_law"][0]), float(flags["excess"][0])
+
+    @property
+    def has_previous(self) -> bool:
+        """Whether the solver holds a plan a step applied (the next step shifts it)."""
+        return bool(self._flags["has_previous"][0])
+
+    @property
+    def previous_plan(self) -> np.ndarray:
+        """The plan the last step applied (N, nu), valid while :attr:`has_previous`."""
+        return self._arrays.previous
+
+    @property
+    def guess(self) -> np.ndarray:
+        """The warm start of the last step, or for :meth:`settle`, (N, nu)."""
+        return self._arrays.guess
+
+    @property
+    def command_thrusts(self) -> np.ndarray:
+        """The last step's thrusts, clipped: the head of :attr:`command` (copy to keep it)."""
+        return self._arrays.thrusts
+
+    @property
+    def command_tau(self) -> np.ndarray:
+        """Their generalized force B u: the tail of :attr:`command` (copy to keep it)."""
+        return self._arrays.tau
+
+    def step_status(self) -> SQPStatus:
+        """The status of the last step's solve."""
+        return SQPStatus.of(int(self._arrays.state[0]["status"]))
+
+    def step_summary(self) -> tuple[SQPStatus, int, int, float, float]:
+        """The last step's solve: status, SQP and QP iterations, (10) measured, a priori."""
+        out = Outcome(*self._arrays.state.item())
+        qp_iters: list[int | None] = self._arrays.qp_iters[:out.iteration].tolist()
+        reported = [i for i in qp_iters if i != kernel.NOT_REPORTED]
+        if len(reported) != len(qp_iters):
+            qp_iters = [None if i == kernel.NOT_REPORTED else i for i in qp_iters]
+        measured, a_priori = sqp_flops(self.ocp.n_decision, qp_iters, self.backend.eps)
+        return (SQPStatus.of(out.status), out.iteration, int(sum(reported)), measured,
+                a_priori)
 
     def _load(self, x0, x_ref, u_ref, params, G, g, U0, check: bool, bounds) -> None:
         """Write one solve's inputs into the workspace (validated unless ``check=False``)."""
@@ -445,6 +587,7 @@ class SQPSolver:
             cost = (self.clock.now() + model.solve_s, n * model.sqp_iteration_s,
                     n * model.qp_iteration_s)
         self._arrays.options[0] = (max_iter, kind, at, *cost, monotonic_clock())
+        self._options_of = (max_iter, deadline)
 
     # -- real-time iteration -----------------------------------------------------------
     def prepare(self, x0, x_ref, u_ref=None, params=None, G=None, g=None, U0=None, *,

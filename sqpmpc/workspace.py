@@ -14,7 +14,9 @@ sides read by field name:
 
 The compiled drivers' fields come last: OSQP's C solver (its handle, views of its
 solution and info memory) and the buffers of the QP in OSQP's own form, then DAQP's C
-problem likewise; a driver leaves the other solver's fields empty.
+problem likewise; a driver leaves the other solver's fields empty. Last come a
+controller's step's fields (:mod:`sqpmpc.closed_loop`): its warm start, the plan it
+applied, the command it chose and its allocation; empty unless a controller attached them.
 
 A call with one record costs less than one with its arrays spelled out: the dispatch of
 a numba function grows with the number of arguments (docs/engine.md, "The workspace").
@@ -29,6 +31,8 @@ import numba
 import numpy as np
 from numba import njit, types
 from numba.experimental import structref
+
+from .closed_loop import CLOSED_LOOP
 
 
 class Outcome(NamedTuple):
@@ -143,6 +147,16 @@ class WorkspaceArrays:
     daqp_iter: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  #: result
     daqp_setup_time: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: result (s)
     daqp_solve_time: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: result (s)
+    # a controller's step around the solve (:mod:`sqpmpc.closed_loop`); inactive and
+    # empty but for a solver a controller attached (SQPSolver.attach_command)
+    closed_loop: np.ndarray = field(default_factory=lambda: np.zeros(1, CLOSED_LOOP))
+    guess: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  #: the warm start
+    previous: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  #: applied plan
+    computed: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: solve's u(0) (N)
+    chosen: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: to apply, unclipped
+    thrusts: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: applied, clipped (N)
+    tau: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: B thrusts (N, N, N m)
+    command_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  #: B of (5)
 
     def pack(self) -> Workspace:
         """The compiled record of these arrays (they are shared, not copied)."""

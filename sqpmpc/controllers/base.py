@@ -7,6 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .. import closed_loop
 from ..sqp import SQPStatus
 from ..vehicle import LyapunovDesign, Vehicle
 from .status import Fallback, StepStatus, fallback
@@ -80,15 +81,30 @@ class SafeCommand:
         self.vehicle = vehicle
         self.law = law
         self.limit = float(vehicle.thrust_limit)
+        self.command_map = command_map(vehicle)  #: B of tau = B u (5)
 
     def valid(self, thrusts: np.ndarray) -> bool:
-        """Finite, and within the thrust limit up to rounding."""
-        # NaN and inf compare False, so one comparison also checks finiteness
-        return bool((np.abs(np.asarray(thrusts)) <= self.limit * (1 + 1e-9)).all())
+        """Finite, and within the thrust limit up to rounding (:func:`sqpmpc.closed_loop.valid`)."""
+        return bool(closed_loop.valid_entry(_floats(thrusts), self.limit))
 
     def clip(self, thrusts: np.ndarray) -> np.ndarray:
         """Thrusts clipped to the limit (rounding beyond it removed)."""
-        return np.minimum(np.maximum(thrusts, -self.limit), self.limit)
+        thrusts = _floats(thrusts)
+        out = np.empty_like(thrusts)
+        closed_loop.clip_entry(out, thrusts, self.limit)
+        return out
+
+    def status(self, status: StepStatus, excess: float,
+               clipping_is_fallback: bool = True) -> StepStatus:
+        """A step's status once its command was clipped by ``excess``.
+
+        A step clipped by more than :data:`PRECLIP_TOL` is a fallback for
+        :attr:`Fallback.CLIPPED`, unless it fell back already or ``clipping_is_fallback``
+        is False (the backstepping law saturates by design).
+        """
+        if excess > PRECLIP_TOL and clipping_is_fallback and not status.fell_back:
+            return fallback(Fallback.CLIPPED)
+        return status
 
     def auxiliary(self, t: float, x: np.ndarray) -> np.ndarray:
         """B+ h(x), unclipped; zero thrust if the law is absent or not finite.
@@ -114,23 +130,36 @@ class SafeCommand:
         a fallback for :attr:`Fallback.CLIPPED` (unless it fell back already, or
         ``clipping_is_fallback`` is False: the backstepping law saturates by design).
         """
-        excess = float(np.max(np.abs(thrusts))) - self.limit
-        if computed is not None and np.isfinite(computed).all():  # NaN: failed, not big
-            excess = max(excess, float(np.max(np.abs(computed))) - self.limit)
-        if forces is not None:
-            excess = max(excess, float(np.max(np.abs(forces))) - force_limit)
-        excess = max(excess, 0.0) if np.isfinite(excess) else np.inf
-        status = stats.status
-        if excess > PRECLIP_TOL and clipping_is_fallback and not status.fell_back:
-            status = fallback(Fallback.CLIPPED)
-        thrusts = self.clip(thrusts)
-        return Command(self.vehicle.generalize(thrusts), thrusts,
-                       replace(stats, status=status, preclip_excess=excess))
+        thrusts = _floats(thrusts)
+        clipped, tau = np.empty_like(thrusts), np.empty(self.command_map.shape[0])
+        excess = float(closed_loop.safe_values_entry(
+            thrusts, _floats(_NONE if computed is None else computed), computed is not None,
+            _floats(_NONE if forces is None else forces), float(force_limit), self.limit,
+            self.command_map, clipped, tau))
+        status = self.status(stats.status, excess, clipping_is_fallback)
+        return Command(tau, clipped, replace(stats, status=status, preclip_excess=excess))
+
+
+_NONE = np.zeros(0)
+
+
+def _floats(values) -> np.ndarray:
+    """``values`` as a C-contiguous float64 array, the one type the compiled checks take."""
+    return np.ascontiguousarray(values, dtype=np.float64)
+
+
+def command_map(vehicle: Vehicle) -> np.ndarray:
+    """B of tau = B u (5), read off the vehicle's linear ``generalize``: (n_force, n_thrusters)."""
+    return np.ascontiguousarray(vehicle.generalize(np.eye(vehicle.n_thrusters)).T,
+                                dtype=np.float64)
 
 
 def shift(U: np.ndarray) -> np.ndarray:
-    """[u(1), ..., u(N-1), u(N-1)], the shifted previous solution of (16)."""
+    """[u(1), ..., u(N-1), u(N-1)], the shifted previous solution of (16).
+
+    Any array whose first axis is the stage (:func:`sqpmpc.closed_loop.shift_into`).
+    """
+    U = _floats(U)
     out = np.empty_like(U)
-    out[:-1] = U[1:]
-    out[-1] = U[-1]
+    closed_loop.shift_entry(out.reshape(U.shape[0], -1), U.reshape(U.shape[0], -1))
     return out

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
 import numpy as np
 
-from ..errors import BackendError, InvalidParameterError
+from .. import closed_loop
+from ..errors import BackendError, DimensionError, InvalidParameterError
 from ..iteration_qp import DEFAULT_FORMULATION
 from ..ocp import OCP
 from ..qp import QPBackend
-from ..sqp import SQPResult, SQPSettings, SQPSolver
+from ..sqp import SQPResult, SQPSettings, SQPSolver, SQPStatus
 from ..validation import measurement, positive_int
 from ..vehicle import LyapunovDesign, Reference, Vehicle
 from .base import Command, SafeCommand, StepStats, SubproblemStats, shift
@@ -25,16 +27,29 @@ def subproblem_stats(name: str, result: SQPResult, solve_ms: float, relaxed: boo
                            result.flops["a_priori"], relaxed)
 
 
-def _stats(status: StepStatus, start: float, result: SQPResult | None, solve_ms: float,
-           extra: dict[str, float] | None = None) -> StepStats:
-    """StepStats of a centralized step (one subproblem, or none if the solve raised)."""
-    elapsed = (time.perf_counter() - start) * 1e3
-    if result is None:
-        return StepStats(status=status, solve_ms=elapsed, extra=extra or {})
-    sub = subproblem_stats("centralized", result, solve_ms)
-    return StepStats(status=status, solve_ms=elapsed, sqp_iter=sub.sqp_iter, qp_iter=sub.qp_iter,
-                     flops_measured=sub.flops_measured, flops_a_priori=sub.flops_a_priori,
-                     subproblems=(sub,), extra=extra or {})
+def _summary(result: SQPResult) -> tuple[SQPStatus, int, int, float, float]:
+    """An SQP result as :meth:`sqpmpc.sqp.SQPSolver.step_summary` gives a step's solve."""
+    return (result.status, result.sqp_iterations, result.qp_iterations_total,
+            result.flops["measured"], result.flops["a_priori"])
+
+
+def _stats(status: StepStatus, elapsed_ms: float, summary: tuple | None,
+           solve_ms: float | None = None, extra: dict[str, float] | None = None,
+           excess: float = 0.0) -> StepStats:
+    """StepStats of a centralized step (one subproblem, or none if the solve raised).
+
+    ``summary`` is the solve's (status, SQP and QP iterations, flops measured and a
+    priori); ``solve_ms`` the subproblem's time, by default the step's ``elapsed_ms``.
+    """
+    if summary is None:
+        return StepStats(status=status, solve_ms=elapsed_ms, extra=extra or {},
+                         preclip_excess=excess)
+    sqp_status, sqp_iter, qp_iter, measured, a_priori = summary
+    sub = SubproblemStats("centralized", elapsed_ms if solve_ms is None else solve_ms,
+                          sqp_iter, qp_iter, sqp_status, measured, a_priori)
+    return StepStats(status=status, solve_ms=elapsed_ms, sqp_iter=sqp_iter, qp_iter=qp_iter,
+                     flops_measured=measured, flops_a_priori=a_priori, subproblems=(sub,),
+                     extra=extra or {}, preclip_excess=excess)
 
 
 def centralized_ocp(vehicle: Vehicle, horizon: int) -> OCP:
@@ -110,13 +125,15 @@ class NMPC:
                                 hessian, compiled, rti=rti)
         self.rti = bool(rti)
         self.safe = SafeCommand(vehicle, law)
+        self.solver.attach_command(self.safe.limit, self.safe.command_map)
         self._steps = np.arange(self.horizon + 1) * vehicle.dt
-        self._U: np.ndarray | None = None
+        self._x_shape = (vehicle.nx,)
+        self._n_thrusters = vehicle.n_thrusters
+        self._n_out = vehicle.n_thrusters + self.safe.command_map.shape[0]
         self._prepared_for: float | None = None  #: time of the RTI preparation in hand
 
     def reset(self) -> None:
         """Back to the state of construction: no warm start, no RTI preparation, a fresh QP."""
-        self._U = None
         self._prepared_for = None
         self.solver.reset()
 
@@ -127,7 +144,9 @@ class NMPC:
 
     def warm_start(self, t: float) -> np.ndarray:
         """The shifted previous solution, or :meth:`initial_guess` at the first step."""
-        return self.initial_guess(t) if self._U is None else shift(self._U)
+        if self.solver.has_previous:
+            return shift(self.solver.previous_plan)
+        return self.initial_guess(t)
 
     def plan(self, t: float, x: np.ndarray, U0: np.ndarray | None = None) -> SQPResult:
         """Solve (8) at time ``t`` from state ``x``; ``U0`` defaults to the warm start."""
@@ -136,28 +155,64 @@ class NMPC:
         x_ref = self.reference.states(t + self._steps, x)
         return self.solver.solve(np.asarray(x, dtype=np.float64), x_ref, U0=U0, check=False)
 
+    def step(self, t: float, x: np.ndarray, out: np.ndarray | None = None) -> StepStatus:
+        """The command for ``x`` at ``t`` into ``out``, ``[thrusts (N), tau (N, N, N m)]``.
+
+        The loop's form of :meth:`command`, the same command without its objects: ``out``
+        (float64, ``n_thrusters + n_force`` entries; None: a new array) receives the
+        clipped thrusts, then their generalized thrust B u. Returns the step's status.
+        """
+        if out is None:
+            out = np.empty(self._n_out)
+        elif type(out) is not np.ndarray or out.shape != (self._n_out,):
+            raise DimensionError(f"out must be a float array of shape ({self._n_out},), got "
+                                 f"{getattr(out, 'shape', type(out).__name__)}; pass "
+                                 "np.empty(n_thrusters + n_force)")
+        if self.rti:
+            command = self._rti_command(t, x)
+            out[:self._n_thrusters], out[self._n_thrusters:] = command.thrusts, command.tau
+            return command.stats.status
+        status = self._step(t, x)[0]
+        out[:] = self.solver.command
+        return status
+
     def command(self, t: float, x: np.ndarray) -> Command:
         """First thrusts of the optimal sequence, or the safe command on failure."""
         if self.rti:
             return self._rti_command(t, x)
         start = time.perf_counter()
-        t, x = measurement(t, x, self.vehicle.nx)
-        warm = self.warm_start(t)
+        status, excess, solved = self._step(t, x)
+        solve_ms = (time.perf_counter() - start) * 1e3
+        summary = self.solver.step_summary() if solved else None
+        stats = _stats(status, (time.perf_counter() - start) * 1e3, summary, solve_ms,
+                       excess=excess)
+        solver = self.solver
+        return Command(solver.command_tau.copy(), solver.command_thrusts.copy(), stats)
+
+    def _step(self, t, x) -> tuple[StepStatus, float, bool]:
+        """One step on the solver: ``(status, excess, whether the solve ran to its end)``."""
+        if (type(t) is not float or type(x) is not np.ndarray or x.dtype != np.float64
+                or x.shape != self._x_shape or not math.isfinite(t)
+                or not math.isfinite(sum(x.tolist()))):  # NaN and inf propagate to the sum
+            t, x = measurement(t, x, self.vehicle.nx)  # checks all, raises the errors
+        solver = self.solver
+        x_ref = self.reference.states(t + self._steps, x)
+        solved = True
         try:
-            result = self.plan(t, x, warm)
+            solver.step(x, x_ref, None if solver.has_previous else self.initial_guess(t))
         except BackendError:  # the backend's fault, not a bug: the safe command
-            result = None
-        elapsed = (time.perf_counter() - start) * 1e3
-        computed = None if result is None else result.U[0]
-        reason = self._refusal(result)
-        if reason is None:
-            assert result is not None
-            self._U = result.U
-            thrusts, status = result.U[0], OK
-        else:
-            thrusts, status = self._safe_thrusts(t, x, warm), fallback(reason)
-        return self.safe.command(thrusts, _stats(status, start, result, elapsed),
-                                 computed=computed)
+            solver.settle(closed_loop.BACKEND_RAISED)
+            solved = False
+        return self._settled(t, x, solved)
+
+    def _settled(self, t, x, solved: bool) -> tuple[StepStatus, float, bool]:
+        """The settled step's status and excess; the auxiliary law's command if it needs it."""
+        code, needs_law, excess = self.solver.step_outcome()
+        reason = Fallback.refused(code, self.solver.step_status() if code else SQPStatus.CONVERGED)
+        if needs_law:
+            excess = self.solver.command_values(self.safe.auxiliary(t, x))
+        status = OK if reason is None else fallback(reason)
+        return self.safe.status(status, excess), excess, solved
 
     def _rti_command(self, t: float, x: np.ndarray) -> Command:
         """One real-time iteration: feedback on the prepared QP, then prepare the next one."""
@@ -172,38 +227,22 @@ class NMPC:
             result = None
         feedback_s = time.perf_counter() - start - prepare_s
         self._prepared_for = None
-        reason = self._refusal(result)
-        if reason is None:
+        self.solver.guess[...] = self.warm_start(t)  # the fallback's shifted plan
+        self.solver.settle(closed_loop.BACKEND_RAISED if result is None else -1,
+                           None if result is None else result.U)
+        status, excess, _ = self._settled(t, x, result is not None)
+        if self.solver.step_outcome()[0] == closed_loop.APPLIED:
             assert result is not None
-            self._U = result.U
-            thrusts, status = result.U[0], OK
             # the next sampling instant, at the model's prediction under the applied thrusts
             prepare_s += self._prepare(t + self.vehicle.dt, result.X[1], shift(result.U))
             self._prepared_for = t + self.vehicle.dt
-        else:
-            thrusts, status = self._safe_thrusts(t, x, self.warm_start(t)), fallback(reason)
         extra = {"feedback_wall_ms": feedback_s * 1e3, "prepare_wall_ms": prepare_s * 1e3}
-        return self.safe.command(thrusts, _stats(status, start, result, feedback_s * 1e3, extra),
-                                 computed=None if result is None else result.U[0])
-
-    def _refusal(self, result: SQPResult | None) -> Fallback | None:
-        """Why the solve's first thrusts cannot be applied, or None if they can."""
-        if result is None:
-            return Fallback.BACKEND_ERROR
-        if not result.status.usable:
-            return Fallback.of(result.status)
-        if not np.isfinite(result.U).all():  # the whole plan: it is the next warm start
-            return Fallback.NUMERICAL_ERROR
-        return None if self.safe.valid(result.U[0]) else Fallback.THRUST_LIMIT
+        summary = None if result is None else _summary(result)
+        stats = _stats(status, (time.perf_counter() - start) * 1e3, summary,
+                       feedback_s * 1e3, extra, excess)
+        solver = self.solver
+        return Command(solver.command_tau.copy(), solver.command_thrusts.copy(), stats)
 
     def _prepare(self, t: float, x: np.ndarray, U0: np.ndarray) -> float:
         x_ref = self.reference.states(t + self._steps, x)
         return self.solver.prepare(np.asarray(x, dtype=np.float64), x_ref, U0=U0, check=False)
-
-    def _safe_thrusts(self, t, x, warm):
-        """The shifted previous solution if there is one, else the clipped auxiliary law."""
-        if self._U is not None and self.safe.valid(warm[0]):
-            self._U = warm
-            return warm[0]
-        self._U = None
-        return self.safe.auxiliary(t, x)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
+from .. import closed_loop
 from ..errors import InvalidParameterError
 from ..sqp import SQPStatus
 
@@ -32,6 +33,16 @@ class Fallback(Enum):
         A usable status whose solution is not finite is a numerical error.
         """
         return cls.QP_FAILED if status is SQPStatus.QP_FAILED else cls.NUMERICAL_ERROR
+
+    @classmethod
+    def refused(cls, code: int, status: SQPStatus) -> Fallback | None:
+        """The reason for a refusal ``code`` of :mod:`sqpmpc.closed_loop` (None: APPLIED).
+
+        ``status`` is the solve's; an unusable one gives :meth:`of` its reason.
+        """
+        if code == closed_loop.UNUSABLE_STATUS:
+            return cls.of(status)
+        return _REFUSALS[code]
 
 
 class Outcome(Enum):
@@ -80,8 +91,14 @@ class StepStatus:
 
 OK = StepStatus(Outcome.OK)
 RELAXED = StepStatus(Outcome.RELAXED)
+#: Each refusal code's reason, but for UNUSABLE_STATUS's (the status's, Fallback.of).
+_REFUSALS = {closed_loop.APPLIED: None, closed_loop.NOT_FINITE: Fallback.NUMERICAL_ERROR,
+             closed_loop.BEYOND_LIMIT: Fallback.THRUST_LIMIT,
+             closed_loop.BACKEND_RAISED: Fallback.BACKEND_ERROR}
+#: One status per reason: statuses are values, so a step's is shared, not built.
+_FALLBACKS = {reason: StepStatus(Outcome.FALLBACK, reason) for reason in Fallback}
 
 
 def fallback(reason: Fallback) -> StepStatus:
     """The status of a step that fell back to the safe command for ``reason``."""
-    return StepStatus(Outcome.FALLBACK, reason)
+    return _FALLBACKS[reason]

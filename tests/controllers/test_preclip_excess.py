@@ -80,20 +80,36 @@ def test_an_nmpc_step_that_falls_back_to_a_law_beyond_the_limit_keeps_the_larger
         case_one, beyond):
     reference, law, auxiliary = case_one
     ctrl = NMPC(VEHICLE, reference, horizon=5, law=law)
-    solve = ctrl.solver.solve
 
-    def beyond_the_limit(*args, **kwargs):
-        result = solve(*args, **kwargs)
-        U = result.U.copy()
+    def beyond_the_limit(U):
         U[0, 1] = LIMIT + beyond
-        return dataclasses.replace(result, U=U)
 
-    ctrl.solver.solve = beyond_the_limit
+    edit_the_plan(ctrl.solver, beyond_the_limit)
     cmd = ctrl.command(0.0, FAR)  # a first step: no shifted plan, the clipped law applies
     assert str(cmd.stats.status) == "fallback:thrust_limit"
     np.testing.assert_allclose(cmd.thrusts, np.clip(auxiliary, -LIMIT, LIMIT), atol=1e-9)
     assert cmd.stats.preclip_excess == pytest.approx(max(_excess(auxiliary, LIMIT), beyond),
                                                      abs=1e-9)
+
+
+def edit_the_plan(solver, edit):
+    """Each step of ``solver`` settles on its solve's plan as ``edit(U)`` changed it.
+
+    The real step runs (and settles); its settlement is undone, then the step settles
+    again on the edited plan, the solve's status unchanged.
+    """
+    step = solver.step
+
+    def edited(x0, x_ref, guess):
+        had, before = solver.has_previous, solver.previous_plan.copy()
+        step(x0, x_ref, guess)
+        solver._flags["has_previous"][0] = had
+        solver.previous_plan[...] = before
+        U = solver._arrays.U.copy()
+        edit(U)
+        solver.settle(-1, U)
+
+    solver.step = edited
 
 
 def _patched(ctrl, first_surge):

@@ -359,17 +359,24 @@ def test_an_nmpc_solution_beyond_the_thrust_limit_is_refused_and_its_excess_reco
     """
     vehicle = FalconVehicle()
     reference = FalconReference(trajectory_by_name("sine"), FALCON)
+    from tests.controllers.test_preclip_excess import edit_the_plan
+
     ctrl = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference), rti=rti)
-    method = "feedback" if rti else "solve"
-    solve = getattr(ctrl.solver, method)
 
-    def beyond(*args, **kwargs):
-        result = solve(*args, **kwargs)
-        U = result.U.copy()
+    def beyond(U):
         U[0, 2] = vehicle.thrust_limit + 50.0  # N
-        return dataclasses.replace(result, U=U)
 
-    setattr(ctrl.solver, method, beyond)
+    if rti:  # the feedback's result is what the step settles on
+        feedback = ctrl.solver.feedback
+
+        def edited(*args, **kwargs):
+            result = feedback(*args, **kwargs)
+            beyond(result.U)
+            return result
+
+        ctrl.solver.feedback = edited
+    else:
+        edit_the_plan(ctrl.solver, beyond)
     cmd = ctrl.command(0.0, np.array([0.5, 0, 0, 0, 0, 0.0]))
     assert str(cmd.stats.status) == "fallback:thrust_limit"
     assert cmd.stats.preclip_excess == pytest.approx(50.0)
