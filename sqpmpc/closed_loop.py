@@ -173,6 +173,12 @@ def shift_entry(out, U):
 
 
 @njit(cache=True, nogil=True)
+def refusal_entry(usable, U, limit):
+    """:func:`refusal`, for Python callers."""
+    return refusal(usable, U, limit)
+
+
+@njit(cache=True, nogil=True)
 def valid_entry(thrusts, limit):
     """:func:`valid`, for Python callers."""
     return valid(thrusts, limit)

@@ -359,7 +359,7 @@ class SQPSolver:
         arrays.thrusts, arrays.tau = self.command[:nu], self.command[nu:]
         arrays.command_map = command_map
         #: views of the closed-loop record's fields, read and written without a record
-        self._flags = {name: arrays.closed_loop[name] for name in CLOSED_LOOP.names}
+        self._flags = {name: arrays.closed_loop[name] for name in CLOSED_LOOP.names or ()}
 
     def attach_command(self, limit: float, command_map: np.ndarray) -> None:
         """Make the solver a controller's: :meth:`step` then settles its command.
@@ -523,10 +523,11 @@ class SQPSolver:
     def step_summary(self) -> tuple[SQPStatus, int, int, float, float]:
         """The last step's solve: status, SQP and QP iterations, (10) measured, a priori."""
         out = Outcome(*self._arrays.state.item())
-        qp_iters: list[int | None] = self._arrays.qp_iters[:out.iteration].tolist()
-        reported = [i for i in qp_iters if i != kernel.NOT_REPORTED]
-        if len(reported) != len(qp_iters):
-            qp_iters = [None if i == kernel.NOT_REPORTED else i for i in qp_iters]
+        counts: list[int] = self._arrays.qp_iters[:out.iteration].tolist()
+        reported = [i for i in counts if i != kernel.NOT_REPORTED]
+        qp_iters: list[int | None] = list(counts)
+        if len(reported) != len(counts):
+            qp_iters = [None if i == kernel.NOT_REPORTED else i for i in counts]
         measured, a_priori = sqp_flops(self.ocp.n_decision, qp_iters, self.backend.eps)
         return (SQPStatus.of(out.status), out.iteration, int(sum(reported)), measured,
                 a_priori)

@@ -126,6 +126,9 @@ class NMPC:
         self.rti = bool(rti)
         self.safe = SafeCommand(vehicle, law)
         self.solver.attach_command(self.safe.limit, self.safe.command_map)
+        #: the solver that holds the step's plan and command; ``solver`` may be replaced
+        #: by any object with :meth:`SQPSolver.solve` (a peer), which this one then settles
+        self._engine = self.solver
         self._steps = np.arange(self.horizon + 1) * vehicle.dt
         self._x_shape = (vehicle.nx,)
         self._n_thrusters = vehicle.n_thrusters
@@ -144,8 +147,8 @@ class NMPC:
 
     def warm_start(self, t: float) -> np.ndarray:
         """The shifted previous solution, or :meth:`initial_guess` at the first step."""
-        if self.solver.has_previous:
-            return shift(self.solver.previous_plan)
+        if self._engine.has_previous:
+            return shift(self._engine.previous_plan)
         return self.initial_guess(t)
 
     def plan(self, t: float, x: np.ndarray, U0: np.ndarray | None = None) -> SQPResult:
@@ -173,7 +176,7 @@ class NMPC:
             out[:self._n_thrusters], out[self._n_thrusters:] = command.thrusts, command.tau
             return command.stats.status
         status = self._step(t, x)[0]
-        out[:] = self.solver.command
+        out[:] = self._engine.command
         return status
 
     def command(self, t: float, x: np.ndarray) -> Command:
@@ -181,38 +184,61 @@ class NMPC:
         if self.rti:
             return self._rti_command(t, x)
         start = time.perf_counter()
-        status, excess, solved = self._step(t, x)
+        status, excess, solve = self._step(t, x)
         solve_ms = (time.perf_counter() - start) * 1e3
-        summary = self.solver.step_summary() if solved else None
+        engine = self._engine
+        summary = (None if solve is None else engine.step_summary()
+                   if isinstance(solve, SQPSolver) else _summary(solve))
         stats = _stats(status, (time.perf_counter() - start) * 1e3, summary, solve_ms,
                        excess=excess)
-        solver = self.solver
-        return Command(solver.command_tau.copy(), solver.command_thrusts.copy(), stats)
+        return Command(engine.command_tau.copy(), engine.command_thrusts.copy(), stats)
 
-    def _step(self, t, x) -> tuple[StepStatus, float, bool]:
-        """One step on the solver: ``(status, excess, whether the solve ran to its end)``."""
+    def _step(self, t, x) -> tuple[StepStatus, float, SQPSolver | SQPResult | None]:
+        """One step: ``(status, excess, the solve)``: the solver, a peer's result, or None.
+
+        None: the backend raised. A solver that is not the engine (a peer with
+        :meth:`SQPSolver.solve` only) solves from the warm start in Python.
+        """
         if (type(t) is not float or type(x) is not np.ndarray or x.dtype != np.float64
                 or x.shape != self._x_shape or not math.isfinite(t)
                 or not math.isfinite(sum(x.tolist()))):  # NaN and inf propagate to the sum
             t, x = measurement(t, x, self.vehicle.nx)  # checks all, raises the errors
-        solver = self.solver
+        engine = self._engine
+        if self.solver is not engine:
+            return self._peer_step(t, x)
         x_ref = self.reference.states(t + self._steps, x)
-        solved = True
         try:
-            solver.step(x, x_ref, None if solver.has_previous else self.initial_guess(t))
+            engine.step(x, x_ref, None if engine.has_previous else self.initial_guess(t))
         except BackendError:  # the backend's fault, not a bug: the safe command
-            solver.settle(closed_loop.BACKEND_RAISED)
-            solved = False
-        return self._settled(t, x, solved)
+            engine.settle(closed_loop.BACKEND_RAISED)
+            return self._settled(t, x, engine.step_status) + (None,)
+        return self._settled(t, x, engine.step_status) + (engine,)
 
-    def _settled(self, t, x, solved: bool) -> tuple[StepStatus, float, bool]:
-        """The settled step's status and excess; the auxiliary law's command if it needs it."""
-        code, needs_law, excess = self.solver.step_outcome()
-        reason = Fallback.refused(code, self.solver.step_status() if code else SQPStatus.CONVERGED)
+    def _peer_step(self, t, x) -> tuple[StepStatus, float, SQPResult | None]:
+        """A step whose solve is a peer's, settled on the engine as its own."""
+        engine = self._engine
+        engine.guess[...] = self.warm_start(t)
+        try:
+            result = self.plan(t, x, engine.guess.copy())
+        except BackendError:
+            engine.settle(closed_loop.BACKEND_RAISED)
+            return self._settled(t, x, lambda: SQPStatus.QP_FAILED) + (None,)
+        U = np.ascontiguousarray(result.U, dtype=np.float64)
+        engine.settle(int(closed_loop.refusal_entry(result.status.usable, U, self.safe.limit)), U)
+        return self._settled(t, x, lambda: result.status) + (result,)
+
+    def _settled(self, t, x, sqp_status) -> tuple[StepStatus, float]:
+        """The settled step's status and excess; the auxiliary law's command if it needs it.
+
+        ``sqp_status()`` gives the solve's status, asked only for a refused solution.
+        """
+        engine = self._engine
+        code, needs_law, excess = engine.step_outcome()
+        reason = None if code == closed_loop.APPLIED else Fallback.refused(code, sqp_status())
         if needs_law:
-            excess = self.solver.command_values(self.safe.auxiliary(t, x))
+            excess = engine.command_values(self.safe.auxiliary(t, x))
         status = OK if reason is None else fallback(reason)
-        return self.safe.status(status, excess), excess, solved
+        return self.safe.status(status, excess), excess
 
     def _rti_command(self, t: float, x: np.ndarray) -> Command:
         """One real-time iteration: feedback on the prepared QP, then prepare the next one."""
@@ -227,11 +253,12 @@ class NMPC:
             result = None
         feedback_s = time.perf_counter() - start - prepare_s
         self._prepared_for = None
-        self.solver.guess[...] = self.warm_start(t)  # the fallback's shifted plan
-        self.solver.settle(closed_loop.BACKEND_RAISED if result is None else -1,
-                           None if result is None else result.U)
-        status, excess, _ = self._settled(t, x, result is not None)
-        if self.solver.step_outcome()[0] == closed_loop.APPLIED:
+        engine = self._engine
+        engine.guess[...] = self.warm_start(t)  # the fallback's shifted plan
+        engine.settle(closed_loop.BACKEND_RAISED if result is None else -1,
+                      None if result is None else result.U)
+        status, excess = self._settled(t, x, engine.step_status)
+        if engine.step_outcome()[0] == closed_loop.APPLIED:
             assert result is not None
             # the next sampling instant, at the model's prediction under the applied thrusts
             prepare_s += self._prepare(t + self.vehicle.dt, result.X[1], shift(result.U))
@@ -240,8 +267,7 @@ class NMPC:
         summary = None if result is None else _summary(result)
         stats = _stats(status, (time.perf_counter() - start) * 1e3, summary,
                        feedback_s * 1e3, extra, excess)
-        solver = self.solver
-        return Command(solver.command_tau.copy(), solver.command_thrusts.copy(), stats)
+        return Command(engine.command_tau.copy(), engine.command_thrusts.copy(), stats)
 
     def _prepare(self, t: float, x: np.ndarray, U0: np.ndarray) -> float:
         x_ref = self.reference.states(t + self._steps, x)
