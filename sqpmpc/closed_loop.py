@@ -11,9 +11,9 @@ which spares a compilation of each):
   allocation tau = B u (5).
 
 The centralized controller's compiled step runs them inside the SQP solve's one compiled
-call (:func:`sqpmpc.kernel.begin` and :func:`sqpmpc.kernel.after_qp` do, when the
-workspace's ``closed_loop`` record is active); the plain driver runs the same kernel
-functions, the RTI path calls :func:`sqpmpc.kernel.settle_entry`, and
+call (:func:`sqpmpc.kernel.begin` and, after the loop, :func:`sqpmpc.kernel.end_step`,
+when the workspace's ``closed_loop`` record is active); the plain driver, the RTI path
+and a backend error settle through :func:`sqpmpc.kernel.settle_entry`, and
 :class:`sqpmpc.controllers.base.SafeCommand` calls the ``*_entry`` functions here for
 every controller. The statuses these codes become are Python's
 (:mod:`sqpmpc.controllers.status`).

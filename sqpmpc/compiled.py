@@ -33,6 +33,7 @@ from .kernel import (
     after_qp,
     begin,
     copy_into,
+    end_step,
     monotonic,
     rti_prepare,
     rti_shift,
@@ -221,6 +222,8 @@ def _sqp_loop(ws, daqp):
         ws.state[0].qp_seconds += monotonic(clock) - start
         if after_qp(ws, usable, iterations, True):
             _keep_duals(ws, daqp)
+    if ws.closed_loop[0].active:  # a controller's step: settled in this same call
+        end_step(ws, np.int64(-1), ws.U, np.bool_(False))  # typed as settle_entry's
 
 
 @njit(cache=True, nogil=True)

@@ -351,25 +351,25 @@ def _start_at_guess(ws):
 def begin(ws):
     """Start a solve at the guess: its feasibility, its linearization and its QP.
 
-    A controller's step (the ``closed_loop`` record active) starts from its warm start
-    and, if it ends here, settles (:func:`_end_step`).
+    A controller's step (the ``closed_loop`` record active) starts from its warm start;
+    its driver settles it when the solve has ended (:func:`end_step`).
     """
     stepping = ws.closed_loop[0].active
-    if stepping:  # the warm start: the shifted previous plan (16), else the guess given
+    if stepping:  # the warm start: the shifted previous plan (16), else the guess clipped
         if ws.closed_loop[0].has_previous:
             closed_loop.shift_into(ws.guess, ws.previous)
+        else:
+            closed_loop.clip_into(ws.guess, ws.guess, ws.closed_loop[0].limit)
         copy_into(ws.U, ws.guess)
     _start_at_guess(ws)
     _, _, finite = _linearize_qp(ws)
     if not (finite and _all_finite(ws.grad)):
         ws.state[0].status = NUMERICAL_ERROR
-    if stepping and ws.state[0].status != RUNNING:
-        _end_step(ws, np.int64(-1), ws.U, np.bool_(False))  # typed as settle_entry's
 
 
 # -- a controller's step around the solve (sqpmpc.closed_loop) -----------------------------
 @njit(cache=True, nogil=True)
-def _end_step(ws, reason, U, values_only):
+def end_step(ws, reason, U, values_only):
     """Settle a step on its solve's ``U``, and its safe command's values (or only these).
 
     ``reason`` is a refusal code of :mod:`sqpmpc.closed_loop`; -1: test ``U`` and the
@@ -490,16 +490,8 @@ def after_qp(ws, usable, qp_iterations, has_duals):
     if the step is not finite, at a stationary point or a rounding-sized decrease, if the
     line search fails or a stop test holds; else linearizes at the new iterate and writes
     the next QP. Returns whether the QP's step was usable (its duals then warm-start the
-    next QP). A controller's step settles as its solve ends (:func:`_end_step`).
+    next QP).
     """
-    kept = _after_qp(ws, usable, qp_iterations, has_duals)
-    if ws.closed_loop[0].active and ws.state[0].status != RUNNING:
-        _end_step(ws, np.int64(-1), ws.U, np.bool_(False))  # typed as settle_entry's
-    return kept
-
-
-@njit(cache=True, nogil=True)
-def _after_qp(ws, usable, qp_iterations, has_duals):
     st = ws.state[0]
     ws.qp_iters[st.iteration] = qp_iterations
     st.iteration += 1
@@ -627,8 +619,8 @@ def rti_step_entry(ws, usable, qp_iterations, has_duals):
 
 @njit(cache=True, nogil=True)
 def settle_entry(ws, reason, U, values_only):
-    """:func:`_end_step` on a plan ``U`` (N, nu), for Python callers."""
-    _end_step(ws, reason, U, values_only)
+    """:func:`end_step` on a plan ``U`` (N, nu), for Python callers."""
+    end_step(ws, reason, U, values_only)
 
 
 @njit(cache=True, nogil=True)

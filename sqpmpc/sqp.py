@@ -436,10 +436,11 @@ class SQPSolver:
 
         ``x0`` is a finite float64 array of ``nx`` entries (the controller checked it),
         ``x_ref`` the reference ``(N + 1, nx)``; ``guess`` the warm start when the solver
-        holds no previous plan (:attr:`has_previous`), else None: the step shifts that
-        plan (16). The solve ends as :meth:`solve` would from that guess (the defaults of
-        the optional inputs, settings.max_iter, no deadline, no clock charged); then
-        :func:`sqpmpc.closed_loop.settle` chooses the command and
+        holds no previous plan (:attr:`has_previous`; the step clips it to the limit),
+        else None: the step shifts that plan (16). The solve ends as :meth:`solve` would
+        from that guess (the defaults of the optional inputs, settings.max_iter, no
+        deadline, no clock charged); then :func:`sqpmpc.closed_loop.settle` chooses the
+        command and
         :func:`~sqpmpc.closed_loop.safe_values` clips and allocates it: read them with
         :meth:`step_outcome`, :attr:`command_thrusts` and :attr:`command_tau`. On the
         plain path a backend error propagates; :meth:`settle` then settles the step.
@@ -462,6 +463,8 @@ class SQPSolver:
         active[0] = True
         try:
             self._driver.solve()
+            if not self._compiled:  # the compiled loop settles in its call; this, here
+                self._settle(self._driver.ws, -1, a.U, False)
         finally:
             active[0] = False
         if self.phase_totals is not None:

@@ -42,7 +42,7 @@ PHASES = (
     # the step path (NMPC.step and NMPC.command on it)
     ("_step", "controller", "_step", 1),
     ("reference lookup", "reference", "states", 2),
-    ("initial guess", "controller", "initial_guess", 2),
+    ("initial guess", "controller", "_reference_thrusts", 2),
     ("solver.step", "solver", "step", 2),
     ("compiled call", "driver", "_loop", 3),
     ("_settled", "controller", "_settled", 2),

@@ -142,8 +142,11 @@ class NMPC:
 
     def initial_guess(self, t: float) -> np.ndarray:
         """B+ tau_d along the horizon, clipped: the thrusts that hold the reference."""
-        tau_d = self.reference.forces(t + self._steps[:-1])
-        return self.safe.clip(self.vehicle.allocate(tau_d))
+        return self.safe.clip(self._reference_thrusts(t))
+
+    def _reference_thrusts(self, t: float) -> np.ndarray:
+        """B+ tau_d along the horizon (a step clips it in its compiled call)."""
+        return self.vehicle.allocate(self.reference.forces(t + self._steps[:-1]))
 
     def warm_start(self, t: float) -> np.ndarray:
         """The shifted previous solution, or :meth:`initial_guess` at the first step."""
@@ -208,7 +211,7 @@ class NMPC:
             return self._peer_step(t, x)
         x_ref = self.reference.states(t + self._steps, x)
         try:
-            engine.step(x, x_ref, None if engine.has_previous else self.initial_guess(t))
+            engine.step(x, x_ref, None if engine.has_previous else self._reference_thrusts(t))
         except BackendError:  # the backend's fault, not a bug: the safe command
             engine.settle(closed_loop.BACKEND_RAISED)
             return self._settled(t, x, engine.step_status) + (None,)
