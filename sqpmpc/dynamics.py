@@ -59,8 +59,10 @@ class CompiledKernels:
         return np.array([self.linearize, self.rollout, self.stage_hessian], dtype=np.int64)
 
 
+# not mutated: mutmut's trampolines would add members to the protocol, and no model would
+# pass isinstance (docs/mutation.md)
 @runtime_checkable
-class CompiledDynamics(DiscreteDynamics, Protocol):
+class CompiledDynamics(DiscreteDynamics, Protocol):  # pragma: no mutate block
     """Dynamics that also offer C kernels, for the compiled SQP path and the exact Hessian."""
 
     def kernels(self, second_order: bool = False) -> CompiledKernels:

@@ -57,7 +57,8 @@ def rollout(N, data_ptr, x0, U, params, X):
                                                       theta, dt, method, states, input_map))
 
 
-def _stage_hessian(N, data_ptr, X, U, params, lam, L):
+# not mutated: numba compiles it at first use, and it cannot compile mutmut's trampoline
+def _stage_hessian(N, data_ptr, X, U, params, lam, L):  # pragma: no mutate block
     """L (N, nz+nu, nz+nu): Hessians of lam_k^T F(z_k, u_k), explicit Euler only."""
     theta, dt, method, states, input_map, nz, nu = _unpack(data_ptr)
     copy_into(carray(L, (N, nz + nu, nz + nu)), kernels.stage_hessians(
