@@ -71,6 +71,46 @@ def test_daqp_c_api_passes_its_layout_checks():
     assert api is not None, why
 
 
+def test_without_daqp_installed_its_c_api_is_refused_and_says_so(monkeypatch):
+    def not_installed(name):
+        raise daqp_c.importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(daqp_c.importlib.metadata, "version", not_installed)
+    daqp_c.c_api.cache_clear()
+    try:
+        api, why = daqp_c.c_api()
+    finally:
+        daqp_c.c_api.cache_clear()
+    assert api is None
+    assert re.match(r"daqp not installed\b", why) and "pip install 'daqp" in why, why
+
+
+def test_daqp_c_warm_started_from_its_multipliers_marks_exactly_those_constraints_active():
+    """The working set ``solve(y0)`` starts from: the constraints of nonzero y0.
+
+    ``CDAQP.sense`` holds a state per bound and per row (n + m).
+    """
+    import daqp
+
+    api, why = daqp_c.c_api()
+    assert api is not None, why
+    H = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    f = np.array([-2.0, -3.0, 1.0])
+    A = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])
+    upper = np.array([0.5, 4.0, 4.0, 1.2, 10.0])  # the first row binds at its upper bound
+    lower = np.array([-4.0, -4.0, -0.5, -daqp_c.DAQP_INFINITY, -10.0])  # x3 at its lower one
+    x, _, flag, info = daqp.solve(H, f, A, upper, lower)
+    solver = daqp_c.CDAQP(H, f, A, upper, lower, {}, api)
+    assert solver.solve() == flag == 1
+    cold = int(solver.iterations[0])
+    active = info["lam"] != 0
+    assert active.tolist() == [False, False, True, True, False]
+    assert solver.solve(info["lam"]) == 1
+    np.testing.assert_array_equal((solver.sense & 1).astype(bool), active)
+    np.testing.assert_allclose(solver.x, x, rtol=0, atol=1e-12)
+    assert solver.iterations[0] < cold  # it started from the optimal working set
+
+
 @pytest.mark.parametrize("rti", [False, True])
 def test_compiled_daqp_nmpc_closed_loop_equals_the_python_loop(rti):
     reference = _reference()

@@ -53,7 +53,7 @@ def test_a_deadline_stop_is_an_sqp_status_whose_iterate_is_usable():
 
 
 @pytest.mark.skipif("MUTANT_UNDER_TEST" in os.environ,
-                    reason="mutmut's copy of sqpmpc/ holds every mutant's text, a changed literal too")
+                    reason="mutmut's copy of sqpmpc/ holds the text of every mutant")
 def test_the_engine_never_decides_on_the_text_of_a_status_or_a_message():
     """No ``startswith("fallback``, no matching on messages or status values, in sqpmpc/."""
     pattern = re.compile(r"""startswith\(\s*["'](fallback|stopped|KKT|step|QP)|"""

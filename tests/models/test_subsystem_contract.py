@@ -132,3 +132,25 @@ def test_the_whole_vehicle_in_thrust_space_ignores_the_assumed_data(name):
     np.testing.assert_array_equal(dyn.rollout(x0, U, params), dyn.rollout(x0, U, zeros))
     X = vehicle.rollout(x0, vehicle.generalize(U))
     np.testing.assert_allclose(dyn.rollout(x0, U, params), X, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("j", range(3))
+def test_the_stage_hessian_c_kernel_made_in_a_fresh_process_is_the_numba_kernels(j, monkeypatch):
+    """The C stage Hessian, compiled (or loaded) on first use, gives ``stage_hessians``' L.
+
+    A process compiles it once and keeps it (``ckernels._STAGE_HESSIAN``): emptying that
+    memo makes this test's call the first, as in a fresh process.
+    """
+    from models.falcon import ckernels
+
+    monkeypatch.setattr(ckernels, "_STAGE_HESSIAN", [])
+    vehicle = FalconVehicle()
+    dyn = vehicle.subsystem_dynamics(vehicle.subsystems[j])
+    rng = np.random.default_rng(300 + j)
+    X_hat, tau_hat, U = _random_stage_data(vehicle, rng)
+    params = np.ascontiguousarray(np.hstack([X_hat[:-1], tau_hat]))
+    Z = dyn.rollout(X_hat[0, list(vehicle.subsystems[j].states)], U, params)
+    lam = rng.uniform(-1, 1, (N, Z.shape[1]))
+    np.testing.assert_allclose(_c_hessian(dyn, Z, U, params, lam),
+                               dyn.stage_hessians(Z, U, params, lam), rtol=1e-12, atol=1e-12)
+    assert ckernels._STAGE_HESSIAN  # the memo is this call's
