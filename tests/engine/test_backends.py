@@ -410,6 +410,23 @@ def test_every_backend_solves_a_qp_with_a_row_and_gives_its_multipliers_or_none(
         np.testing.assert_allclose(solution.y, [-2.0, 2.0, 0.0, 1.5], atol=1e-4)
 
 
+_INFINITE_BOUND_FAILS = {  # found by this test, not fixed yet
+    "clarabel": "native Clarabel reports DualInfeasible",
+    "piqp": "qpsolvers' piqp finds no solution in 250 iterations"}
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=_INFINITE_BOUND_FAILS[name]))
+    if name in _INFINITE_BOUND_FAILS else name for name in available_backends()])
+def test_every_backend_takes_an_infinite_bound_as_no_bound(name):
+    """x1 free below and x2 free above reach the unconstrained -3 and 3: no "unbounded" QP."""
+    H, q, lb, ub, G, h = _box_and_row_qp()
+    lb[0], ub[1] = -np.inf, np.inf
+    solution = make_backend(name).solve(H, q, lb, ub, G, h)
+    assert solution.status is QPStatus.SOLVED, solution.message
+    np.testing.assert_allclose(solution.x, [-3.0, 3.0, 0.5], atol=1e-4)
+
+
 @pytest.mark.parametrize("scale, answer, fragment", [
     (1.0, [-1.0, 1.0, 0.6], "violates the constraints by"),  # the row: x3 <= 0.5
     (1.0, [-1.0, 1.2, 0.5], "violates the constraints by"),  # the box: x2 <= 1
