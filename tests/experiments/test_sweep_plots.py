@@ -1,4 +1,4 @@
-"""The region-of-attraction figure: one marker per run of the most nominal plant, at its offset."""
+"""The sweep's figures draw what their axes say, run by run."""
 
 from types import SimpleNamespace
 
@@ -32,4 +32,23 @@ def test_each_nominal_run_is_one_marker_at_its_offset_named_by_its_outcome(monke
     assert not [c for c in mdmpc.collections if c.get_offsets().size]  # another plant's run
     assert [t.get_text() for t in nmpc.get_legend().get_texts()] == ["converged",
                                                                        "not converged"]
+    plots.plt.close(fig)
+
+
+def test_the_success_panel_is_each_controllers_converged_fraction_by_chi_0(monkeypatch, tmp_path):
+    figures = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path: figures.append(fig))
+    chi = [0.0, 0.1, 0.45, 0.5, 0.95, 1.0]  # bins of width 0.2 from 0 to 1
+    converged = [True, False, True, True, False, False]
+    rows = [{"trajectory": "circle", "controller": "nmpc", "chi0_norm": c, "converged": ok,
+             "theorem3_lhs": 1.0 + c} for c, ok in zip(chi, converged, strict=True)]
+    design = SimpleNamespace(trajectories=("circle",), controllers=("nmpc",))
+    plots._theorem3(rows, design, tmp_path)
+    (fig,) = figures
+    right = fig.axes[1]
+    (line,) = right.get_lines()
+    np.testing.assert_allclose(line.get_xdata(), [0.1, 0.3, 0.5, 0.7, 0.9], atol=1e-8)
+    np.testing.assert_array_equal(line.get_ydata(), [0.5, np.nan, 1.0, np.nan, 0.0])
+    assert (right.get_xlabel(), right.get_ylabel()) == ("||chi(0)||", "converged runs (fraction)")
+    assert line.get_marker() == "o"  # a bin is a point: empty bins break the line
     plots.plt.close(fig)
