@@ -287,7 +287,8 @@ def test_summary_json_states_the_runs_sampling_period_and_length(tmp_path, dt):
 
 def test_a_run_shorter_than_the_window_says_so(tmp_path, capsys):
     out = tmp_path / "short"
-    assert main(["simulate", "--no-plots", "--controller", "bsc", "--steps", "5", "--out", str(out)]) == 0
+    assert main(["simulate", "--no-plots", "--controller", "bsc", "--steps", "5", "--out",
+                 str(out)]) == 0
     line = capsys.readouterr().out
     assert "over the whole 0.5 s run (under the 10 s window)" in line and "last 10 s" not in line
     summary = json.loads((out / "summary.json").read_text())
