@@ -259,15 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"sqpmpc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
-    p = sub.add_parser("simulate", help="one closed-loop run, written to --out")
-    _add_run_options(p)
-    p.add_argument("--out", required=True, help="result folder")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress bar, no summary line, no compilation notice")
-    p.add_argument("--no-plots", dest="plots", action="store_false",
-                   help="the files without path.png and thrusts.png (for batches of runs; "
-                        "drawing them takes most of a short run's time)")
-    p.set_defaults(func=_simulate)
+    _add_simulate_parser(sub)
 
     p = sub.add_parser("solve", help="one centralized NMPC solve")
     p.add_argument("--trajectory", default="sine", help="sine (Case I), eight (Case II), "
@@ -311,6 +303,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_coordination_options(p, BenchConfig())
     p.set_defaults(func=_bench)
     return parser
+
+
+def _add_simulate_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="one closed-loop run, written to --out")
+    _add_run_options(p)
+    p.add_argument("--out", required=True, help="result folder")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar, no summary line, no compilation notice")
+    p.add_argument("--no-plots", dest="plots", action="store_false",
+                   help="the files without path.png and thrusts.png (for batches of runs; "
+                        "drawing them takes most of a short run's time)")
+    p.set_defaults(func=_simulate)
 
 
 def _add_sweep_parser(sub) -> None:
