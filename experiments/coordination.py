@@ -280,8 +280,9 @@ def append_row(path: Path, row: Row) -> None:
     """Append ``row`` to the JSON-lines file ``path``, after its last complete line."""
     path = Path(path)
     text = path.read_text() if path.exists() else ""
-    if not text.endswith("\n") and text:  # a row cut short by an interrupt
-        path.write_text(text[:text.rfind("\n") + 1])
+    if not text.endswith("\n") and text:  # a row cut short by an interrupt: cut it off
+        with open(path, "r+b") as f:  # in place, so that an interrupt now loses no row
+            f.truncate(len(text[:text.rfind("\n") + 1].encode()))
     with open(path, "a") as out:
         out.write(json.dumps(asdict(row)) + "\n")
         out.flush()

@@ -113,8 +113,16 @@ def subproblems_csv(result: SimulationResult) -> str | None:
     return out.getvalue()
 
 
+#: The plots of a run's folder (experiments/plotting.py draws them).
+PLOTS = ("path.png", "thrusts.png")
+
+
 def write_result(result: SimulationResult, out_dir: Path, plots: bool = True) -> dict:
-    """Write trajectory.csv, subproblems.csv, summary.json and PNG plots; returns the summary."""
+    """Write trajectory.csv, subproblems.csv, summary.json and PNG plots; returns the summary.
+
+    Without ``plots`` an earlier run's plots in ``out_dir`` are removed, so that no plot
+    there shows other data than the files.
+    """
     out_dir = Path(out_dir)
     atomic_write(out_dir / "trajectory.csv", trajectory_csv(result))
     subs = subproblems_csv(result)
@@ -125,6 +133,9 @@ def write_result(result: SimulationResult, out_dir: Path, plots: bool = True) ->
         from .plotting import save_run_plots
 
         save_run_plots(result, out_dir)
+    else:  # an earlier run's plots in this folder would no longer show its files
+        for name in PLOTS:
+            (out_dir / name).unlink(missing_ok=True)
     # summary.json last: its presence marks a finished run.
     atomic_write(out_dir / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
     return summary

@@ -434,6 +434,7 @@ class SQPSolver:
     def step(self, x0: np.ndarray, x_ref: np.ndarray, guess: np.ndarray | None) -> None:
         """One solve as a controller's step, settled in the same compiled call.
 
+        For an OCP without general constraints (``n_general = 0``, as a controller's).
         ``x0`` is a finite float64 array of ``nx`` entries (the controller checked it),
         ``x_ref`` the reference ``(N + 1, nx)``; ``guess`` the warm start when the solver
         holds no previous plan (:attr:`has_previous`; the step clips it to the limit),
@@ -447,6 +448,16 @@ class SQPSolver:
         """
         t_start = time.perf_counter()
         a = self._arrays
+        if "active" not in self._flags:
+            raise InvalidParameterError("step() settles a controller's command: call "
+                                        "attach_command(limit, command_map) first")
+        if self.ocp.n_general:
+            raise InvalidParameterError(
+                f"step() poses no general constraints G u <= g, and this OCP has n_general = "
+                f"{self.ocp.n_general} rows of them: call solve(G=..., g=...)")
+        if guess is None and not self.has_previous:
+            raise InvalidParameterError("step() without a guess shifts the previous plan, "
+                                        "and this solver holds none: pass the warm start")
         if x_ref.shape != a.x_ref.shape:
             raise DimensionError(f"x_ref must have shape {a.x_ref.shape} for this OCP, got "
                                  f"{x_ref.shape}; pass the reference at N + 1 times")
@@ -454,7 +465,7 @@ class SQPSolver:
         a.x_ref[:] = x_ref
         if guess is not None:
             _write(a.guess, guess, "guess")
-        if len(self._defaults) != len(_DEFAULTS):
+        if len(self._defaults) != len(_DEFAULTS):  # an earlier solve's optional inputs
             self._load(x0, x_ref, None, None, None, None, None, False, None)
         if self._options_of != (self.settings.max_iter, None):
             self._options(self.settings.max_iter, None)

@@ -131,7 +131,6 @@ class SweepDesign:
                 out.append(spec)
         return out
 
-
     def _coordination_of(self, controller: str) -> dict:
         """The coordination fields of a run: the design's if it is distributed, else defaults."""
         if controller not in DISTRIBUTED:

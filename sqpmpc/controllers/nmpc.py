@@ -138,7 +138,9 @@ class NMPC:
     def reset(self) -> None:
         """Back to the state of construction: no warm start, no RTI preparation, a fresh QP."""
         self._prepared_for = None
-        self.solver.reset()
+        self._engine.reset()  # the plan and the command live on the engine's solver
+        if self.solver is not self._engine:
+            self.solver.reset()  # a peer's own state
 
     def initial_guess(self, t: float) -> np.ndarray:
         """B+ tau_d along the horizon, clipped: the thrusts that hold the reference."""
@@ -170,10 +172,12 @@ class NMPC:
         """
         if out is None:
             out = np.empty(self._n_out)
-        elif type(out) is not np.ndarray or out.shape != (self._n_out,):
-            raise DimensionError(f"out must be a float array of shape ({self._n_out},), got "
-                                 f"{getattr(out, 'shape', type(out).__name__)}; pass "
-                                 "np.empty(n_thrusters + n_force)")
+        elif (type(out) is not np.ndarray or out.shape != (self._n_out,)
+              or out.dtype != np.float64):
+            got = (f"{out.dtype} of shape {out.shape}" if isinstance(out, np.ndarray)
+                   else type(out).__name__)
+            raise DimensionError(f"out must be a float64 array of shape ({self._n_out},), got "
+                                 f"{got}; pass np.empty(n_thrusters + n_force)")
         if self.rti:
             command = self._rti_command(t, x)
             out[:self._n_thrusters], out[self._n_thrusters:] = command.thrusts, command.tau

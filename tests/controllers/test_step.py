@@ -11,11 +11,10 @@ import pytest
 
 from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle, step
 from models.trajectories import trajectory_by_name
-from sqpmpc import SQPSolver
+from sqpmpc import OCP, SQPSolver
 from sqpmpc.controllers import NMPC, OK, Fallback, fallback
-from sqpmpc.controllers.base import shift
 from sqpmpc.controllers.nmpc import controller_settings
-from sqpmpc.errors import BackendError, DimensionError, NonFiniteError
+from sqpmpc.errors import BackendError, DimensionError, InvalidParameterError, NonFiniteError
 
 X0 = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
 LIMIT = 500.0  # N, the Falcon's thrust limit
@@ -37,7 +36,11 @@ class _Oracle:
         self.U = None
 
     def step(self, t, x):
-        warm = self.nmpc.initial_guess(t) if self.U is None else shift(self.U)
+        if self.U is None:  # B+ tau_d along the horizon, clipped; (16)'s shift after
+            forces = self.reference.forces(t + np.arange(5) * 0.1)
+            warm = np.clip(self.vehicle.allocate(forces), -LIMIT, LIMIT)
+        else:
+            warm = np.vstack([self.U[1:], self.U[-1:]])
         x_ref = self.reference.states(t + np.arange(6) * 0.1, x)
         result = self.solver.solve(x, x_ref, U0=warm, check=False)
         ok = (result.status.usable and np.isfinite(result.U).all()
@@ -114,7 +117,7 @@ def test_a_backend_error_applies_the_shifted_plan_then_the_law_once_it_is_gone()
     x = step(x, out[4:])
     assert nmpc.step(0.1, x, out) == fallback(Fallback.BACKEND_ERROR)
     np.testing.assert_array_equal(out[:4], np.clip(plan[1], -LIMIT, LIMIT))  # (16)
-    np.testing.assert_array_equal(nmpc.solver.previous_plan, shift(plan))
+    np.testing.assert_array_equal(nmpc.solver.previous_plan, np.vstack([plan[1:], plan[-1:]]))
     nmpc.solver.reset()  # no plan left: the auxiliary law, clipped and allocated
     nmpc.solver._driver.qp.solve = raising
     assert nmpc.step(0.2, x, out) == fallback(Fallback.BACKEND_ERROR)
@@ -146,6 +149,9 @@ def test_step_checks_its_measurement_and_its_buffer():
         nmpc.step(float("inf"), X0, np.empty(7))
     with pytest.raises(DimensionError, match=r"shape \(7,\)"):
         nmpc.step(0.0, X0, np.empty(6))
+    for wrong in (np.empty(7, dtype=np.int64), np.empty(7, dtype=np.float32)):
+        with pytest.raises(DimensionError, match=f"float64 array.*got {wrong.dtype}"):
+            nmpc.step(0.0, X0, wrong)
     assert not nmpc.solver.has_previous  # nothing was settled
     status = nmpc.step(0, [0.5, 0, 0, 0, 0, 0])  # any numbers: the checked path, a new out
     assert status == OK and nmpc.solver.has_previous
@@ -161,3 +167,42 @@ def test_an_rti_controller_steps_as_it_commands():
         assert command.stats.status == status
         np.testing.assert_array_equal(np.concatenate([command.thrusts, command.tau]), out)
         x = step(x, command.tau)
+
+
+class _Peer:
+    """Another solver in the controller's place: any object with SQPSolver.solve."""
+
+    def __init__(self, ocp):
+        self.inner, self.resets = SQPSolver(ocp, "osqp", controller_settings(None)), 0
+
+    def solve(self, *args, **kwargs):
+        return self.inner.solve(*args, **kwargs)
+
+    def reset(self):
+        self.resets += 1
+        self.inner.reset()
+
+
+def test_reset_forgets_the_plan_when_a_peer_solves():
+    nmpc = NMPC(FalconVehicle(), _reference(), horizon=5)
+    nmpc.solver = peer = _Peer(nmpc.ocp)
+    nmpc.command(0.0, X0)
+    assert not np.array_equal(nmpc.warm_start(0.0), nmpc.initial_guess(0.0))
+    nmpc.reset()
+    np.testing.assert_array_equal(nmpc.warm_start(0.0), nmpc.initial_guess(0.0))
+    assert peer.resets == 1
+
+
+def test_a_solvers_step_needs_the_command_attached_a_guess_at_first_and_no_rows():
+    nmpc = NMPC(FalconVehicle(), _reference(), horizon=5)
+    x_ref = nmpc.reference.states(np.arange(6) * 0.1, X0)
+    bare = SQPSolver(nmpc.ocp, "osqp", controller_settings(None))
+    with pytest.raises(InvalidParameterError, match="attach_command"):
+        bare.step(X0, x_ref, nmpc.initial_guess(0.0))
+    with pytest.raises(InvalidParameterError, match="holds none: pass the warm start"):
+        nmpc.solver.step(X0, x_ref, None)
+    o = nmpc.ocp
+    rows = SQPSolver(OCP(o.dynamics, o.horizon, o.Q, o.R, o.P, o.lb, o.ub, n_general=1))
+    rows.attach_command(LIMIT, FalconVehicle().generalize(np.eye(4)).T)
+    with pytest.raises(InvalidParameterError, match="n_general = 1 rows"):
+        rows.step(X0, x_ref, nmpc.initial_guess(0.0))

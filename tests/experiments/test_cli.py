@@ -98,6 +98,9 @@ def test_no_plots_writes_the_same_files_but_the_plots(tmp_path):
         return untimed([rows, json.loads((folder / "summary.json").read_text())])
 
     assert files(tmp_path / "without") == files(tmp_path / "with")
+    # into a folder with an earlier run's plots: they go, as they no longer show its files
+    assert main([*argv, "--no-plots", "--out", str(tmp_path / "with")]) == 0
+    assert not {"path.png", "thrusts.png"} & {p.name for p in (tmp_path / "with").iterdir()}
 
 
 def test_simulate_mpc_records_iterations(tmp_path):
