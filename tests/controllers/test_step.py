@@ -206,3 +206,22 @@ def test_a_solvers_step_needs_the_command_attached_a_guess_at_first_and_no_rows(
     rows.attach_command(LIMIT, FalconVehicle().generalize(np.eye(4)).T)
     with pytest.raises(InvalidParameterError, match="n_general = 1 rows"):
         rows.step(X0, x_ref, nmpc.initial_guess(0.0))
+
+
+def test_a_refusal_inside_the_compiled_call_is_the_plain_paths():
+    """A command limit below the OCP's bounds: the optimum's first thrusts exceed it."""
+    from sqpmpc import closed_loop
+
+    vehicle, reference = FalconVehicle(), _reference()
+    nmpc = NMPC(vehicle, reference, horizon=5)
+    x_ref = reference.states(np.arange(6) * 0.1, X0)
+    guess, outcomes = nmpc.initial_guess(0.0), []
+    for compiled in (True, False):
+        solver = SQPSolver(nmpc.ocp, "osqp", controller_settings(None), compiled=compiled)
+        solver.attach_command(20.0, vehicle.generalize(np.eye(4)).T)
+        solver.step(X0, x_ref, guess)
+        outcomes.append((*solver.step_outcome(), solver.step_status(), solver.has_previous))
+    (code, needs_law, excess, status, kept), plain = outcomes
+    assert code == closed_loop.BEYOND_LIMIT and needs_law and not kept  # no plan to shift
+    assert (code, needs_law, status, kept) == (plain[0], plain[1], plain[3], plain[4])
+    assert excess == plain[2]  # none yet: the law's command is settled after the call
