@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -87,8 +87,28 @@ class CyclicDisturbance:
                          a[2] * math.sin(w[2] * t)])
 
 
+@dataclass(frozen=True, kw_only=True)
+class CoordinationSettings:
+    """The distributed controllers' coordination and network (docs/coordination.md).
+
+    One declaration for every settings record that carries them (a run, a sweep's design
+    and runs, the bench); keyword-only, so that a record's own fields keep their order.
+    """
+
+    #: the distributed controllers' coordination (None: DMPC's jacobi, mDMPC's gauss-seidel)
+    coordination: str | None = None
+    passes: int = 1  #: coordination passes per sampling instant
+    coordination_tolerance: float | None = None  #: passes stop once no force moves more (N)
+    damping: float = 1.0  #: w of each pass, in (0, 1]
+    #: the neighbours' plans arrive this many sampling periods late (Figs 11-12: 1)
+    latency: int = 0
+    jitter: int = 0  #: and up to this many more, drawn uniformly
+    loss: float = 0.0  #: the probability that a plan does not arrive
+    loss_seed: int = 0  #: of the network's draws
+
+
 @dataclass(frozen=True)
-class RunConfig:
+class RunConfig(CoordinationSettings):
     """Settings of one run; the defaults are the paper's (docs/model.md)."""
 
     controller: str = "bsc"  #: bsc, nmpc, dmpc, mdmpc or rdmpc
@@ -105,16 +125,6 @@ class RunConfig:
     disturbance_scale: float = 1.0  #: multiplies the paper's disturbance
     initial_state: tuple[float, ...] = PAPER_INITIAL_STATE  #: x(0) = [x, y, psi, u, v, r]
     backend: str = "osqp"  #: QP backend
-    #: the distributed controllers' coordination (None: DMPC's jacobi, mDMPC's gauss-seidel)
-    coordination: str | None = None
-    passes: int = 1  #: coordination passes per sampling instant
-    coordination_tolerance: float | None = None  #: passes stop once no force moves more (N)
-    damping: float = 1.0  #: w of each pass, in (0, 1]
-    #: the neighbours' plans arrive this many sampling periods late (Figs 11-12: 1)
-    latency: int = 0
-    jitter: int = 0  #: and up to this many more, drawn uniformly
-    loss: float = 0.0  #: the probability that a plan does not arrive
-    loss_seed: int = 0  #: of the network's draws
     diagnose_gap: bool = False  #: each step also solves the centralized problem (the gap)
     parallel: bool = False  #: DMPC solves its three subproblems concurrently (thread pool)
     time_budget: float = 0.1  #: rDMPC t_max (s)
@@ -182,13 +192,12 @@ class RunConfig:
 
 #: The distributed controllers' coordination and network: fields of the same names and
 #: defaults in RunConfig, the sweep's SweepDesign and SweepRun, and the bench's BenchConfig.
-COORDINATION_FIELDS = ("coordination", "passes", "coordination_tolerance", "damping",
-                       "latency", "jitter", "loss", "loss_seed")
+COORDINATION_FIELDS = tuple(f.name for f in fields(CoordinationSettings))
 
 
 def coordination_defaults() -> dict:
     """Each of :data:`COORDINATION_FIELDS` at RunConfig's default."""
-    return {name: RunConfig.__dataclass_fields__[name].default for name in COORDINATION_FIELDS}
+    return {f.name: f.default for f in fields(CoordinationSettings)}
 
 
 def check_coordination(settings) -> None:

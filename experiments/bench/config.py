@@ -8,7 +8,7 @@ from sqpmpc.clock import CLOCKS
 from sqpmpc.controllers.distributed import CONTRACTIONS
 from sqpmpc.errors import unknown_name
 
-from ..runs import RunConfig, check_coordination
+from ..runs import CoordinationSettings, check_coordination
 
 
 @dataclass(frozen=True)
@@ -20,24 +20,17 @@ class Size:
 
 
 @dataclass(frozen=True)
-class BenchConfig:
-    """The settings of one bench run; the defaults are ``sqpmpc bench``'s."""
+class BenchConfig(CoordinationSettings):
+    """The settings of one bench run; the defaults are ``sqpmpc bench``'s.
+
+    The coordination and network apply to every item's distributed controllers; the
+    coordination item compares its own schemes and pass counts under this network.
+    """
 
     quick: bool = False  #: the CI version: fewer steps and horizons in every item
     rti: bool = False  #: item 2 also runs NMPC in the real-time iteration
     contraction: str = "sampled"  #: mDMPC's and rDMPC's contraction form in every item
     clock: str = "wall"  #: rDMPC's clock in every item: wall (real time) or cost
-    #: the distributed controllers' coordination and network in every item (docs/
-    #: coordination.md), as RunConfig's; the coordination item compares its own schemes
-    #: and pass counts under this network
-    coordination: str | None = RunConfig.coordination
-    passes: int = RunConfig.passes
-    coordination_tolerance: float | None = RunConfig.coordination_tolerance
-    damping: float = RunConfig.damping
-    latency: int = RunConfig.latency
-    jitter: int = RunConfig.jitter
-    loss: float = RunConfig.loss
-    loss_seed: int = RunConfig.loss_seed
 
     DERIVED = ("repeatable",)
 

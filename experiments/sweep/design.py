@@ -19,6 +19,7 @@ from ..runs import (
     APPLIES_TO,
     COORDINATION_FIELDS,
     DISTRIBUTED,
+    CoordinationSettings,
     RunConfig,
     check_coordination,
     coordination_defaults,
@@ -35,7 +36,7 @@ OPTION_FIELDS = {"horizons": "horizon", "backends": "backend", "rti": "rti",
 
 
 @dataclass(frozen=True)
-class SweepDesign:
+class SweepDesign(CoordinationSettings):
     """A full-factorial grid over the named dimensions, times ``seeds`` initial offsets.
 
     Offset k (k = 0 .. seeds - 1) is drawn once from ``numpy.random.default_rng((seed, k))``
@@ -61,15 +62,6 @@ class SweepDesign:
     contraction: str = "sampled"  #: mDMPC/rDMPC contraction: sampled or paper
     clock: str = "cost"  #: rDMPC's clock: cost (repeatable) or wall
     time_budget: float = RunConfig.time_budget  #: rDMPC's t_max (s)
-    #: the distributed runs' coordination and network (docs/coordination.md), as RunConfig's
-    coordination: str | None = RunConfig.coordination
-    passes: int = RunConfig.passes
-    coordination_tolerance: float | None = RunConfig.coordination_tolerance
-    damping: float = RunConfig.damping
-    latency: int = RunConfig.latency
-    jitter: int = RunConfig.jitter
-    loss: float = RunConfig.loss
-    loss_seed: int = RunConfig.loss_seed
 
     def __post_init__(self) -> None:
         positive_float(self.time_budget, "time budget (s)")
@@ -150,7 +142,7 @@ def inapplicable_to_design(design: SweepDesign, given) -> str:
 
 
 @dataclass(frozen=True)
-class SweepRun:
+class SweepRun(CoordinationSettings):
     """The inputs of one run; ``horizon`` 0 and ``backend`` "" for the backstepping law."""
 
     controller: str
@@ -166,15 +158,6 @@ class SweepRun:
     contraction: str = "paper"  #: mDMPC/rDMPC contraction form (others: "paper", unused)
     clock: str = "wall"  #: rDMPC's clock (others: "wall", unused)
     time_budget: float = RunConfig.time_budget  #: rDMPC's t_max (s; others: the default)
-    #: the distributed controllers' coordination and network (others: the defaults)
-    coordination: str | None = RunConfig.coordination
-    passes: int = RunConfig.passes
-    coordination_tolerance: float | None = RunConfig.coordination_tolerance
-    damping: float = RunConfig.damping
-    latency: int = RunConfig.latency
-    jitter: int = RunConfig.jitter
-    loss: float = RunConfig.loss
-    loss_seed: int = RunConfig.loss_seed
     run_id: str = field(init=False)
 
     def __post_init__(self) -> None:

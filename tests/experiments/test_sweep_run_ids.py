@@ -119,7 +119,8 @@ def test_two_runs_that_differ_in_any_one_field_have_different_ids(data):
 
 
 def test_the_same_run_built_twice_has_the_same_id():
-    again = SweepRun(*(getattr(BASE, f.name) for f in dataclasses.fields(SweepRun) if f.init))
+    again = SweepRun(**{f.name: getattr(BASE, f.name) for f in dataclasses.fields(SweepRun)
+                        if f.init})
     assert again.run_id == BASE.run_id and again is not BASE
     assert len(BASE.run_id) == 16 and int(BASE.run_id, 16) >= 0
 
