@@ -199,8 +199,9 @@ def _paper(args) -> int:
 
 
 def _bench(args) -> int:
-    from experiments.bench import BenchConfig, run_benchmarks
-    from experiments.runs import COORDINATION_FIELDS
+    from experiments.bench.config import BenchConfig
+    from experiments.bench.suite import run_benchmarks  # not the package's lazy attribute,
+    from experiments.runs import COORDINATION_FIELDS  # so that one attribute stands for it
 
     run_benchmarks(Path(args.out), BenchConfig(
         quick=args.quick, rti=args.rti, contraction=args.contraction, clock=args.clock,

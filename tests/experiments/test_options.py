@@ -109,7 +109,7 @@ _TARGETS = {
               {"status": "converged", "message": "", "cost": 1.0, "sqp_iter": 1,
                "solve_wall_ms": 0.1, "U": [[0.0]], "kkt_relative": 0.0, "kkt_tol": 1e-6}),
     "paper": ("experiments.paper.reproduce", []),
-    "bench": ("experiments.bench.run_benchmarks", None),
+    "bench": ("experiments.bench.suite.run_benchmarks", None),
     "sweep": ("experiments.sweep.sweep", []),
 }
 
@@ -157,7 +157,7 @@ def test_the_coordination_options_are_one_decision_on_simulate_sweep_and_bench()
 ])
 def test_a_bad_coordination_value_is_one_line_and_exit_2(command, option, value, expected,
                                                           capsys, monkeypatch, tmp_path):
-    monkeypatch.setattr("experiments.bench.run_benchmarks", Called(None))
+    monkeypatch.setattr("experiments.bench.suite.run_benchmarks", Called(None))
     monkeypatch.setattr("experiments.sweep.sweep", Called([]))
     argv = [command, option, value, "--out", str(tmp_path / "out")]
     if command != "bench":
