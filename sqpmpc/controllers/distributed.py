@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import closed_loop
 from ..clock import Clock, WallClock, make_clock
 from ..errors import BackendError, InvalidParameterError, unknown_name
 from ..iteration_qp import DEFAULT_FORMULATION
@@ -646,7 +647,8 @@ class _Distributed(ABC):
         Returns its first thrusts and makes its shift the next assumed trajectory (16);
         None if it is not usable.
         """
-        if tau is None or not (np.abs(tau) <= self.vehicle.force_limit * (1 + 1e-9)).all():
+        if tau is None or not closed_loop.valid_entry(np.ascontiguousarray(tau, np.float64),
+                                                      self.vehicle.force_limit):
             return None
         thrusts = self.vehicle.allocate(tau[0])
         if not self.safe.valid(thrusts):

@@ -168,3 +168,16 @@ def test_a_dmpc_step_that_falls_back_to_a_law_beyond_the_limit_keeps_the_larger_
     np.testing.assert_allclose(cmd.thrusts, np.clip(auxiliary, -LIMIT, LIMIT), atol=1e-9)
     assert cmd.stats.preclip_excess == pytest.approx(
         max(_excess(auxiliary, LIMIT), _excess(computed, LIMIT)), abs=1e-9)
+
+
+@pytest.mark.parametrize("relative, kept", [(0.5, True), (2.0, False)])  # x LIMIT_RTOL
+def test_a_stored_sequence_is_kept_within_the_force_box_up_to_the_commands_rounding(
+        case_one, relative, kept):
+    """The stored plan's bound is the one every command meets: the box up to LIMIT_RTOL."""
+    from sqpmpc.closed_loop import LIMIT_RTOL
+
+    reference, law, _ = case_one
+    ctrl = DMPC(VEHICLE, reference, horizon=5, law=law)
+    tau = np.zeros((5, 3))
+    tau[:, 1] = FORCE_LIMIT * (1 + relative * LIMIT_RTOL)  # sway alone: within the thrusters
+    assert (ctrl._keep(tau) is not None) is kept
