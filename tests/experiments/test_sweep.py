@@ -68,14 +68,14 @@ def _localhost_sockets() -> bool:
 
 @pytest.mark.skipif(not _localhost_sockets(), reason="a LocalCluster needs localhost sockets")
 @pytest.mark.timeout(180)  # a cluster that never answers is a failure, not a hang
-def test_process_pool_and_local_dask_cluster_give_identical_rows(tmp_path):
+def test_a_process_pool_and_a_local_dask_cluster_give_a_serial_sweeps_rows(tmp_path):
     pytest.importorskip("distributed")
     design = dataclasses.replace(SMALL, controllers=("bsc", "mdmpc", "rdmpc"), time_budget=2e-4)
     pool = sweep(design, tmp_path / "pool", workers=2, plots=False)
     cluster = sweep(design, tmp_path / "dask", workers=2, dask="local", plots=False)
-    again = sweep(design, tmp_path / "again", workers=2, plots=False)
+    serial = sweep(design, tmp_path / "serial", workers=1, plots=False)  # in this process
     assert len(pool) == 6 and not any(r.error for r in pool)
-    assert _without_timing(pool) == _without_timing(cluster) == _without_timing(again)
+    assert _without_timing(pool) == _without_timing(cluster) == _without_timing(serial)
     assert _without_timing(read_table(tmp_path / "pool")) == _without_timing(pool)
 
 
