@@ -81,8 +81,6 @@ STEP_SMALL, DECREASE_ROUNDING, STEP_AFTER_SEARCH, STALLED = range(4)
 NO_DEADLINE, WALL_DEADLINE, COST_DEADLINE = range(3)
 # How the exact Hessian is made definite: mirroring or projection (Gauss-Newton's is None).
 EXACT_MIRROR, EXACT_PROJECT = 1, 2
-#: A predicted decrease grad . d below this fraction of the cost is rounding: stop.
-DECREASE_RTOL = 1e-13
 #: Feasibility tolerance of the general rows G U <= g at the initial guess, relative to 1 + |g|.
 FEASIBILITY_TOL = 1e-9
 #: A QP's iteration count its backend does not report.
@@ -469,7 +467,7 @@ def _accept(ws, J_try):
     inexactness: another QP would return it again. Then i_SQP,max and the deadline.
     """
     st, s = ws.state[0], ws.settings[0]
-    stalled = st.alpha < 1.0 and st.J - J_try <= DECREASE_RTOL * max(1.0, abs(st.J))
+    stalled = st.alpha < 1.0 and st.J - J_try <= s.decrease_rtol * max(1.0, abs(st.J))
     copy_into(ws.U, ws.U_try)
     copy_into(ws.X, ws.X_try)
     st.J, st.feasible = J_try, True
@@ -492,7 +490,7 @@ def after_qp(ws, usable, qp_iterations, has_duals):
     the next QP. Returns whether the QP's step was usable (its duals then warm-start the
     next QP).
     """
-    st = ws.state[0]
+    st, s = ws.state[0], ws.settings[0]
     ws.qp_iters[st.iteration] = qp_iterations
     st.iteration += 1
     st.has_duals = has_duals
@@ -503,7 +501,7 @@ def after_qp(ws, usable, qp_iterations, has_duals):
         return True
     d = (ws.dz * ws.scale).reshape(ws.U.shape)
     st.slope = ws.grad @ d.ravel()
-    if st.feasible and -st.slope <= DECREASE_RTOL * max(1.0, abs(st.J)):
+    if st.feasible and -st.slope <= s.decrease_rtol * max(1.0, abs(st.J)):
         st.status, st.detail = MINIMAL_STEP, DECREASE_ROUNDING
         return True
     accepted, J_try = _line_search(ws, d)

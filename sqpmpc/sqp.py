@@ -69,11 +69,15 @@ class SQPSettings:
     armijo: float = 1e-4  #: sufficient-decrease constant of the line search, below 0.5
     backtrack: float = 0.5  #: step-length reduction factor, in (0, 1)
     min_alpha: float = 1e-8  #: smallest step length tried
+    #: a predicted (or, after a cut step, realized) decrease below this fraction of
+    #: max(1, cost) is rounding, and ends the solve: the floor of what a tight solve resolves
+    #: (docs/engine.md, "The rounding stop")
+    decrease_rtol: float = 1e-13
     warn: bool = True  #: warn on non-convergence (controllers record the status instead)
 
     def __post_init__(self) -> None:
         positive_int(self.max_iter, "max_iter")
-        for name in ("kkt_tol", "step_tol", "armijo", "min_alpha"):
+        for name in ("kkt_tol", "step_tol", "armijo", "min_alpha", "decrease_rtol"):
             positive_float(getattr(self, name), name)
         if not 0.0 < self.backtrack < 1.0:
             raise InvalidParameterError(f"backtrack must be in (0, 1), got {self.backtrack!r}")
@@ -316,8 +320,8 @@ class SQPSolver:
         s, st = self.settings, self._structure
         floor = 2.0 * float(np.linalg.eigvalsh(self.ocp.R).min()) * float(self.scale.min()) ** 2
         record = np.zeros(1, SETTINGS)
-        record[0] = (s.kkt_tol, s.step_tol, s.armijo, s.backtrack, s.min_alpha, floor,
-                     0 if st is None else st.N * st.nx)
+        record[0] = (s.kkt_tol, s.step_tol, s.armijo, s.backtrack, s.min_alpha,
+                     s.decrease_rtol, floor, 0 if st is None else st.N * st.nx)
         return record
 
     def _allocate(self) -> WorkspaceArrays:

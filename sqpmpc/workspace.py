@@ -60,7 +60,8 @@ STATE = np.dtype([(name, _KINDS[kind]) for name, kind in get_type_hints(Outcome)
 #: The solver's constants: loop settings, the exact Hessian's floor, the dynamics rows.
 SETTINGS = np.dtype([("kkt_tol", np.float64), ("step_tol", np.float64),
                      ("armijo", np.float64), ("backtrack", np.float64),
-                     ("min_alpha", np.float64), ("eigen_floor", np.float64),
+                     ("min_alpha", np.float64), ("decrease_rtol", np.float64),
+                     ("eigen_floor", np.float64),
                      ("n_dyn", np.int64)])
 #: One solve's options: the iteration cap and the deadline (sqpmpc.kernel.past_deadline).
 OPTIONS = np.dtype([("max_iter", np.int64), ("deadline_kind", np.int64),

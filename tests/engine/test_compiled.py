@@ -446,7 +446,9 @@ _ROUNDING = r"predicted decrease \S+ below rounding after \d+ QPs$"
     (SQPSettings(max_iter=2, warn=False), r"stopped at i_SQP,max = 2$"),  # the iteration limit
     (SQPSettings(kkt_tol=1e-14, step_tol=1e-3, warn=False),  # a QP's step below step_tol
      r"step \S+ after \d+ QPs$"),
-], ids=["converged", "stalled", "limit", "small-qp-step"])
+    # the rounding stop at a coarse fraction of the cost (at the default: "converged")
+    (SQPSettings(decrease_rtol=1e-6, warn=False), _ROUNDING),
+], ids=["converged", "stalled", "limit", "small-qp-step", "decrease-rtol"])
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
 def test_both_paths_end_every_solve_with_the_same_status_and_message(settings, messages,
                                                                      formulation):

@@ -552,6 +552,12 @@ API_CASES = [
         ["armijo must be below 0.5", "got 0.5"],
     ),
     (
+        "a rounding fraction of 0",
+        lambda: SQPSettings(decrease_rtol=0.0),
+        InvalidParameterError,
+        ["decrease_rtol must be a finite number > 0", "got 0.0"],
+    ),
+    (
         "an unknown SQP Hessian",
         lambda: SQPSolver(_ocp(), hessian="bfgs"),
         UnknownNameError,
