@@ -31,14 +31,23 @@ from sqpmpc.errors import InvalidParameterError, UnknownNameError
 from tests.controllers import oracle_subproblems as o
 
 #: Largest centralized KKT stationarity residual at the sensitivity scheme's fixed point
-#: (cost units per N: the cost is ~1e3, its gradient at F = 0 ~1e2). Issue 30's goal is
-#: 1e-6; the fixed points reach 0.9e-6 to 4.8e-6 at these 10 states (docs/coordination.md),
-#: so the test holds what is reached, not the goal.
-KKT_TOL = 5e-6
-#: The same with the subproblems weighting their states as J does: 6.1e-6 reached at the
-#: state of its test (1.8e-6 there without), the goal of 1e-6 not met either.
-KKT_TOL_CENTRALIZED_WEIGHTS = 1e-5
-TIGHT = SQPSettings(max_iter=300, kkt_tol=1e-14, step_tol=1e-15, warn=False)
+#: (cost units per N: the cost is ~1e3, its gradient at F = 0 ~1e2): issue 30's goal. The
+#: fixed point is where the subproblems stop: the residual is at most their own KKT
+#: residual there, and their SQP ends on the rounding stop (a predicted decrease below
+#: decrease_rtol * |cost|), so the residual goes as sqrt(decrease_rtol): 0.75e-6 to 4.8e-6
+#: at these 10 states at the default 1e-13, 1.3e-6 at most at 1e-14, 0.05e-6 to 0.51e-6 at
+#: TIGHT's 1e-15. kkt_tol, step_tol, max_iter, five QP solvers at tolerances down to
+#: 1e-13, and the coordination's tolerance and damping leave the 4.8e-6 as it is; the
+#: centralized optimum reaches 1e-12 under this measure (docs/coordination.md, "The
+#: residual's floor"; python -m tests.controllers.kkt_floor).
+KKT_TOL = 1e-6
+#: The same with the subproblems weighting their states as J does, at the state of its test:
+#: 0.72e-6 at decrease_rtol 1e-15 (6.1e-6 at the default 1e-13).
+KKT_TOL_CENTRALIZED_WEIGHTS = 1e-6
+#: decrease_rtol 1e-15, a few unit roundoffs of the cost (1e-16 reaches 0.19e-6, a fraction
+#: below the cost's own rounding)
+TIGHT = SQPSettings(max_iter=300, kkt_tol=1e-14, step_tol=1e-15, decrease_rtol=1e-15,
+                    warn=False)
 PASSES = 300  #: enough for the damped iteration to stop at its tolerance
 #: Offsets of the measured state from the reference: m, m, rad, m/s, m/s, rad/s.
 OFFSET = np.array([0.1, 0.1, 0.15, 0.05, 0.05, 0.1])
