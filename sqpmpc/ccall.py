@@ -18,8 +18,9 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 _POINTER = ir.IntType(8).as_pointer()
-#: Argument kinds: ``p`` a pointer passed as an integer address, ``l`` int64, ``i`` int32.
-_LLVM = {"p": _POINTER, "l": ir.IntType(64), "i": ir.IntType(32)}
+#: Argument kinds: ``p`` a pointer passed as an integer address, ``l`` int64, ``i`` int32,
+#: ``d`` double.
+_LLVM = {"p": _POINTER, "l": ir.IntType(64), "i": ir.IntType(32), "d": ir.DoubleType()}
 
 
 def c_function(kinds: str, returns_int: bool):

@@ -39,6 +39,10 @@ CLOSED_LOOP = np.dtype([
     ("has_computed", np.bool_),  # ``computed`` holds the solve's first thrusts
     ("needs_law", np.bool_),  # neither plan could be applied: the auxiliary law
     ("excess", np.float64),  # how far the command lay beyond its limits before clipping
+    ("look_up", np.bool_),  # the step looks x_ref up (the workspace's reference kernel)
+    ("missed", np.bool_),  # that lookup had no entry: nothing was solved
+    ("t", np.float64),  # the step's time (s), the first of the reference's times
+    ("dt", np.float64),  # the spacing of the reference's times (s)
 ])
 
 

@@ -34,6 +34,7 @@ from .kernel import (
     begin,
     copy_into,
     end_step,
+    look_up_reference,
     monotonic,
     rti_prepare,
     rti_shift,
@@ -212,7 +213,12 @@ def sqp_loop(ws):
 
 @njit(cache=True, nogil=True)
 def _sqp_loop(ws, daqp):
-    """The SQP loop around one QP solver: OSQP if ``daqp`` is None (pruned), else DAQP."""
+    """The SQP loop around one QP solver: OSQP if ``daqp`` is None (pruned), else DAQP.
+
+    A controller's step that looks its reference up and misses solves nothing.
+    """
+    if not look_up_reference(ws):
+        return
     ws.qp_times[:] = 0.0
     clock = ws.options[0].clock
     begin(ws)

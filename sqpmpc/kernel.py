@@ -28,6 +28,7 @@ from .ccall import c_function
 from .condensing import condense, cost
 from .qp.osqp_c import finite_problem
 from .sparse import sparse_terms
+from .vehicle import REFERENCE_FOUND
 
 
 class SQPStatus(Enum):
@@ -95,6 +96,8 @@ _linearize = c_function("lppppppp", returns_int=False)  # x0, U, params -> X, A,
 _rollout = c_function("lppppp", returns_int=False)  # x0, U, params -> X
 _stage_hessian = c_function("lpppppp", returns_int=False)  # X, U, params, lam -> H
 _clock_gettime = c_function("ip", returns_int=True)  # clock_gettime(clockid, timespec*)
+# A reference's lookup (sqpmpc.vehicle.ReferenceKernel): n_times, nx, data, t0, dt, x_now, x_ref
+_states_into = c_function("llpddpp", returns_int=True)
 #: Linux's CLOCK_MONOTONIC, the clock of ``time.perf_counter``.
 CLOCK_MONOTONIC = 1
 
@@ -369,6 +372,25 @@ def begin(ws):
 
 # -- a controller's step around the solve (sqpmpc.closed_loop) -----------------------------
 @njit(cache=True, nogil=True)
+def look_up_reference(ws):
+    """x_ref from the reference kernel at the step's times, if the step asks; False: it missed.
+
+    The times are ``t + k dt``, k = 0..N, as a controller's ``t + np.arange(N + 1) * dt``;
+    the heading's branch follows ``x0``. A miss leaves x_ref to Python
+    (:data:`sqpmpc.vehicle.REFERENCE_MISSED`): the step then solves nothing.
+    """
+    cl = ws.closed_loop[0]
+    cl.missed = False
+    if cl.look_up:
+        x_ref = ws.x_ref
+        code = _states_into(ws.reference[0], (x_ref.shape[0], x_ref.shape[1],
+                                              ws.reference_data.ctypes.data, cl.t, cl.dt,
+                                              ws.x0.ctypes.data, x_ref.ctypes.data))
+        cl.missed = code != REFERENCE_FOUND
+    return not cl.missed
+
+
+@njit(cache=True, nogil=True)
 def end_step(ws, reason, U, values_only):
     """Settle a step on its solve's ``U``, and its safe command's values (or only these).
 
@@ -615,6 +637,12 @@ def rti_shift_entry(ws):
 def rti_step_entry(ws, usable, qp_iterations, has_duals):
     """:func:`rti_step`, for Python callers."""
     return rti_step(ws, usable, qp_iterations, has_duals)
+
+
+@njit(cache=True, nogil=True)
+def look_up_entry(ws):
+    """:func:`look_up_reference`, for Python callers (the plain driver)."""
+    return look_up_reference(ws)
 
 
 @njit(cache=True, nogil=True)

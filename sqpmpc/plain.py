@@ -45,6 +45,7 @@ class PlainSQP:
         self._failure = ""  #: why the last QP gave no step
         self._phases = (0.0, 0.0)  #: the backend's phase times when the solve began
         # the steps' compiled entries, loaded here, where no step is timed
+        self._look_up = entry_point(kernel.look_up_entry, self.ws)
         self._begin = entry_point(kernel.begin_entry, self.ws)
         self._after_qp = entry_point(kernel.after_qp_entry, self.ws, *_OUTCOME)
         self._rti: tuple | None = None  #: the RTI steps' entries, once loaded
@@ -65,7 +66,12 @@ class PlainSQP:
         self.ws = self.arrays.pack()
 
     def solve(self) -> None:
-        """One SQP solve: the shared steps, a backend QP between them."""
+        """One SQP solve: the shared steps, a backend QP between them.
+
+        A controller's step that looks its reference up and misses solves nothing.
+        """
+        if not self._look_up(self.ws):
+            return
         self._phases = self._phase_time()
         self._call(self._begin, self.ws)
         while self.arrays.state[0]["status"] == kernel.RUNNING:

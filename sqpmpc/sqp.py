@@ -34,6 +34,7 @@ from .plain import PlainSQP
 from .qp import DAQPBackend, OSQPBackend, QPBackend, daqp_c, make_backend
 from .sparse import SparseStructure
 from .validation import positive_float, positive_int
+from .vehicle import ReferenceKernel
 from .workspace import OPTIONS, SETTINGS, STATE, Outcome, WorkspaceArrays, entry_point
 
 __all__ = ["HESSIANS", "SQPConvergenceWarning", "SQPResult", "SQPSettings", "SQPSolver",
@@ -249,6 +250,8 @@ class SQPSolver:
         self._prepared = False  #: whether the workspace holds an RTI preparation
         #: a controller's thrust limit (N) and B of (5), once attached (attach_command)
         self._command: tuple[float, np.ndarray] | None = None
+        #: a controller's reference lookup, once attached: (address, data, dt (s))
+        self._reference: tuple[int, np.ndarray, float] | None = None
         self._flags: dict[str, np.ndarray] = {}
         self.command = np.zeros(0)  #: an attached solver's last command, [thrusts, tau]
         self._options_of: tuple | None = None  #: (max_iter, deadline) the options record holds
@@ -360,6 +363,14 @@ class SQPSolver:
         arrays.command_map = command_map
         #: views of the closed-loop record's fields, read and written without a record
         self._flags = {name: arrays.closed_loop[name] for name in CLOSED_LOOP.names or ()}
+        self._attach_reference(arrays)
+
+    def _attach_reference(self, arrays: WorkspaceArrays) -> None:
+        """Put the attached reference lookup, if any, in the closed-loop fields of ``arrays``."""
+        if self._reference is not None:
+            address, data, dt = self._reference
+            arrays.reference, arrays.reference_data = np.array([address], np.int64), data
+            arrays.closed_loop[0]["dt"] = dt
 
     def attach_command(self, limit: float, command_map: np.ndarray) -> None:
         """Make the solver a controller's: :meth:`step` then settles its command.
@@ -377,6 +388,30 @@ class SQPSolver:
         self._driver.repack()
         ws = self._driver.ws
         self._settle = entry_point(kernel.settle_entry, ws, 0, self._arrays.U, False)
+
+    def attach_reference(self, lookup: ReferenceKernel, dt: float) -> None:
+        """Let :meth:`step` look x_ref up in its compiled call, at the times t + k dt.
+
+        ``lookup`` is a reference's compiled lookup (:class:`sqpmpc.vehicle.ReferenceKernel`),
+        ``dt`` (s) the spacing of the horizon's times. Attach it again when the
+        reference's data change (its lookup misses then). Needs :meth:`attach_command`.
+        """
+        if self._command is None:
+            raise InvalidParameterError("attach_reference() serves a controller's step: call "
+                                        "attach_command(limit, command_map) first")
+        if not isinstance(lookup, ReferenceKernel) or not lookup.states_into:
+            raise InvalidParameterError(f"expected a ReferenceKernel with a lookup's address, "
+                                        f"got {lookup!r}; pass reference.states_kernel()")
+        data = lookup.data
+        if (type(data) is not np.ndarray or data.dtype != np.float64 or data.ndim != 1
+                or not data.flags.c_contiguous):
+            raise DimensionError(f"a reference kernel's data must be a contiguous 1-d float64 "
+                                 f"array, got "
+                                 f"{getattr(data, 'dtype', type(data).__name__)} of shape "
+                                 f"{np.shape(data)}; lay the reference's data out in one")
+        self._reference = (int(lookup.states_into), data, positive_float(dt, "dt"))
+        self._attach_reference(self._arrays)
+        self._driver.repack()
 
     def reset(self) -> None:
         """Forget what earlier solves left: the next solve is a fresh solver's, bit for bit.
@@ -431,23 +466,56 @@ class SQPSolver:
         return self._finish(t_start, max_iter, rti=False)
 
     # -- a controller's step (attach_command) ------------------------------------------
-    def step(self, x0: np.ndarray, x_ref: np.ndarray, guess: np.ndarray | None) -> None:
+    def step(self, x0: np.ndarray, x_ref: np.ndarray | None, guess: np.ndarray | None, *,
+             t: float = 0.0) -> bool:
         """One solve as a controller's step, settled in the same compiled call.
 
         For an OCP without general constraints (``n_general = 0``, as a controller's).
         ``x0`` is a finite float64 array of ``nx`` entries (the controller checked it),
-        ``x_ref`` the reference ``(N + 1, nx)``; ``guess`` the warm start when the solver
-        holds no previous plan (:attr:`has_previous`; the step clips it to the limit),
-        else None: the step shifts that plan (16). The solve ends as :meth:`solve` would
-        from that guess (the defaults of the optional inputs, settings.max_iter, no
-        deadline, no clock charged); then :func:`sqpmpc.closed_loop.settle` chooses the
-        command and
+        ``x_ref`` the reference ``(N + 1, nx)``, or None: the attached reference's compiled
+        lookup (:meth:`attach_reference`) writes it at the times ``t + k dt``, k = 0..N,
+        in the same call; ``guess`` the warm start when the solver holds no previous plan
+        (:attr:`has_previous`; the step clips it to the limit), else None: the step shifts
+        that plan (16). The solve ends as :meth:`solve` would from that guess (the
+        defaults of the optional inputs, settings.max_iter, no deadline, no clock
+        charged); then :func:`sqpmpc.closed_loop.settle` chooses the command and
         :func:`~sqpmpc.closed_loop.safe_values` clips and allocates it: read them with
         :meth:`step_outcome`, :attr:`command_thrusts` and :attr:`command_tau`. On the
         plain path a backend error propagates; :meth:`settle` then settles the step.
+
+        Returns False if the lookup missed (:data:`sqpmpc.vehicle.REFERENCE_MISSED`):
+        nothing was solved or settled, and the caller steps again with its own x_ref.
         """
         t_start = time.perf_counter()
         a = self._arrays
+        self._check_step(x_ref, guess)
+        a.x0[:] = x0
+        if x_ref is not None:
+            a.x_ref[:] = x_ref
+        if guess is not None:
+            _write(a.guess, guess, "guess")
+        if len(self._defaults) != len(_DEFAULTS):  # an earlier solve's optional inputs
+            self._load(x0, a.x_ref, None, None, None, None, None, False, None)
+        if self._options_of != (self.settings.max_iter, None):
+            self._options(self.settings.max_iter, None)
+        self._prepared = False
+        flags = self._flags
+        flags["active"][0] = True
+        flags["look_up"][0], flags["t"][0] = x_ref is None, t
+        try:
+            self._driver.solve()
+            if flags["missed"][0]:
+                return False
+            if not self._compiled:  # the compiled loop settles in its call; this, here
+                self._settle(self._driver.ws, -1, a.U, False)
+        finally:
+            flags["active"][0] = flags["look_up"][0] = False
+        if self.phase_totals is not None:
+            self._timings(t_start, float(a.state[0]["qp_seconds"]))
+        return True
+
+    def _check_step(self, x_ref: np.ndarray | None, guess: np.ndarray | None) -> None:
+        """Refuse a step this solver cannot take, with what to do instead."""
         if "active" not in self._flags:
             raise InvalidParameterError("step() settles a controller's command: call "
                                         "attach_command(limit, command_map) first")
@@ -458,28 +526,13 @@ class SQPSolver:
         if guess is None and not self.has_previous:
             raise InvalidParameterError("step() without a guess shifts the previous plan, "
                                         "and this solver holds none: pass the warm start")
-        if x_ref.shape != a.x_ref.shape:
-            raise DimensionError(f"x_ref must have shape {a.x_ref.shape} for this OCP, got "
-                                 f"{x_ref.shape}; pass the reference at N + 1 times")
-        a.x0[:] = x0
-        a.x_ref[:] = x_ref
-        if guess is not None:
-            _write(a.guess, guess, "guess")
-        if len(self._defaults) != len(_DEFAULTS):  # an earlier solve's optional inputs
-            self._load(x0, x_ref, None, None, None, None, None, False, None)
-        if self._options_of != (self.settings.max_iter, None):
-            self._options(self.settings.max_iter, None)
-        self._prepared = False
-        active = self._flags["active"]
-        active[0] = True
-        try:
-            self._driver.solve()
-            if not self._compiled:  # the compiled loop settles in its call; this, here
-                self._settle(self._driver.ws, -1, a.U, False)
-        finally:
-            active[0] = False
-        if self.phase_totals is not None:
-            self._timings(t_start, float(a.state[0]["qp_seconds"]))
+        if x_ref is None and self._reference is None:
+            raise InvalidParameterError("step() without x_ref looks it up, and this solver "
+                                        "has no reference: call attach_reference(kernel, dt)"
+                                        " first, or pass x_ref")
+        if x_ref is not None and x_ref.shape != self._arrays.x_ref.shape:
+            raise DimensionError(f"x_ref must have shape {self._arrays.x_ref.shape} for this "
+                                 f"OCP, got {x_ref.shape}; pass the reference at N + 1 times")
 
     def settle(self, reason: int, U: np.ndarray | None = None) -> None:
         """Settle a step whose solve Python ended (a backend error, an RTI feedback).

@@ -7,7 +7,7 @@ methods (see :mod:`models.falcon` for the Falcon AUV).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -101,6 +101,42 @@ class Reference(Protocol):
 
     def forces(self, t: np.ndarray) -> np.ndarray:
         """tau_d at times ``t``, shape (len, n_force), as (17)."""
+        ...
+
+
+#: What a reference's compiled lookup returns: x_ref written; else it has no entry for one
+#: of the times (off its table, or its data mismatch), and Python evaluates the reference.
+REFERENCE_FOUND, REFERENCE_MISSED = 0, 1
+
+
+@dataclass(frozen=True)
+class ReferenceKernel:
+    """A reference's compiled lookup of x_d by address (a numba ``cfunc``'s), and its data.
+
+    A controller's compiled step calls it with C-contiguous float64 arrays::
+
+        int32 states_into(int64 n_times, int64 nx, double* data, double t0, double dt,
+                          double* x_now, double* x_ref)
+
+    It writes ``x_ref (n_times, nx)`` = :meth:`Reference.states` at the times
+    ``t0 + k dt``, k = 0..n_times-1, and ``x_now``, bit for bit, and returns
+    :data:`REFERENCE_FOUND`; or it returns :data:`REFERENCE_MISSED` (``x_ref`` then holds
+    anything), and the controller calls :meth:`Reference.states`. ``data`` stays valid
+    while the reference holds it: a reference that replaces it makes the old one miss.
+    """
+
+    states_into: int  #: the lookup's address
+    data: np.ndarray  #: what the lookup reads (float64), laid out by the reference
+
+
+# not mutated: mutmut's trampolines would add members to the protocol, and no reference
+# would pass isinstance (docs/mutation.md)
+@runtime_checkable
+class CompiledReference(Reference, Protocol):  # pragma: no mutate block
+    """A reference that also offers its lookup in compiled code, for a controller's step."""
+
+    def states_kernel(self) -> ReferenceKernel:
+        """The compiled lookup of :meth:`states` and the data it reads now."""
         ...
 
 

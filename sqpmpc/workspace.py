@@ -16,7 +16,8 @@ The compiled drivers' fields come last: OSQP's C solver (its handle, views of it
 solution and info memory) and the buffers of the QP in OSQP's own form, then DAQP's C
 problem likewise; a driver leaves the other solver's fields empty. Last come a
 controller's step's fields (:mod:`sqpmpc.closed_loop`): its warm start, the plan it
-applied, the command it chose and its allocation; empty unless a controller attached them.
+applied, the command it chose and its allocation, and the reference lookup that gives its
+x_ref; empty unless a controller attached them.
 
 A call with one record costs less than one with its arrays spelled out: the dispatch of
 a numba function grows with the number of arguments (docs/engine.md, "The workspace").
@@ -157,6 +158,10 @@ class WorkspaceArrays:
     thrusts: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: applied, clipped (N)
     tau: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: B thrusts (N, N, N m)
     command_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  #: B of (5)
+    #: a controller's reference lookup (sqpmpc.vehicle.ReferenceKernel): [its address], or
+    #: empty; and the data it reads
+    reference: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    reference_data: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def pack(self) -> Workspace:
         """The compiled record of these arrays (they are shared, not copied)."""

@@ -3,15 +3,32 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
 
 from models.trajectories import PlanarTrajectory
 from sqpmpc.errors import NonFiniteError
+from sqpmpc.vehicle import REFERENCE_FOUND, REFERENCE_MISSED, ReferenceKernel
 
 from .parameters import FALCON, FalconParameters
 
 TWO_PI = 2.0 * np.pi
 _ON_GRID, _OFF_GRID, _NOT_FINITE = range(3)
+#: The head of the lookup's data: [sample period (s), table rows, nx], then x_d row-major.
+_HEAD = 3
+_NX = 6  #: [x_d, y_d, psi_d, u_d, v_d, r_d] of (6)
+_HEADING = 2  #: psi_d's column, moved to the vehicle's branch
+_D = types.CPointer(types.float64)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _grid_index(t, period):
+    """``(k, status)``: k with t = k period (to 1e-9 s), or why t is not on the grid."""
+    if not np.isfinite(t):
+        return 0, _NOT_FINITE
+    r = np.rint(t / period)
+    if r < 0 or abs(r * period - t) > 1e-9:
+        return 0, _OFF_GRID
+    return np.int64(r), _ON_GRID
 
 
 @njit(cache=True, nogil=True)
@@ -19,13 +36,39 @@ def _grid_indices(t, period):
     """Indices k with t = k period (to 1e-9 s), and whether t is on the grid at all."""
     k = np.empty(t.size, dtype=np.int64)
     for i in range(t.size):
-        if not np.isfinite(t[i]):
-            return k, _NOT_FINITE
-        r = np.rint(t[i] / period)
-        if r < 0 or abs(r * period - t[i]) > 1e-9:
-            return k, _OFF_GRID
-        k[i] = np.int64(r)
+        k[i], status = _grid_index(t[i], period)
+        if status != _ON_GRID:
+            return k, status
     return k, _ON_GRID if t.size else _OFF_GRID
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _branch_turns(heading_now, heading_ref):
+    """Python's ``round((heading_now - heading_ref) / 2 pi)`` (to even) as a float."""
+    return np.rint((heading_now - heading_ref) / TWO_PI)
+
+
+@cfunc(types.int32(types.int64, types.int64, _D, types.float64, types.float64, _D, _D),
+       cache=True)
+def _states_into(n_times, nx, data_ptr, t0, dt, x_now, x_ref):
+    """:meth:`FalconReference.states` at t0 + k dt from its table (a ReferenceKernel's)."""
+    head = carray(data_ptr, (_HEAD,))
+    period, rows = head[0], np.int64(head[1])
+    if nx != np.int64(head[2]) or n_times < 1:
+        return REFERENCE_MISSED
+    table = carray(data_ptr, (_HEAD + rows * nx,))[_HEAD:]
+    out = carray(x_ref, (n_times, nx))
+    for i in range(n_times):
+        k, status = _grid_index(t0 + np.float64(i) * dt, period)
+        if status != _ON_GRID or k >= rows:
+            return REFERENCE_MISSED
+        for j in range(nx):
+            out[i, j] = table[k * nx + j]
+    turns = _branch_turns(carray(x_now, (nx,))[_HEADING], out[0, _HEADING])
+    if turns != 0.0:
+        for i in range(n_times):
+            out[i, _HEADING] += TWO_PI * turns
+    return REFERENCE_FOUND
 
 
 class FalconReference:
@@ -51,8 +94,11 @@ class FalconReference:
         self._grid_t = np.empty(0)
         self._grid_psi = np.empty(0)
         self._extend_grid(max(duration, 1.0))
-        #: augment() and tau_d ("forces") at t = k delta, k < its length; grown on demand
-        self._tables: dict[str, np.ndarray] = {"x_d": np.empty((0, 6))}
+        #: the compiled lookup's data (:data:`_HEAD`, then the x_d table), replaced as it grows
+        self._lookup_data = np.array([self.sample_period, 0.0, _NX])
+        #: augment() and tau_d ("forces") at t = k delta, k < its length; grown on demand;
+        #: x_d is a view of the lookup's data
+        self._tables: dict[str, np.ndarray] = {"x_d": self._lookup_data[_HEAD:].reshape(0, _NX)}
 
     # -- tables on the sampling grid: the controllers ask for t = k delta only ---------
     def _grid_index(self, t: np.ndarray):
@@ -66,8 +112,28 @@ class FalconReference:
         if needed > self._tables["x_d"].shape[0]:
             grid = np.arange(max(2 * needed, 512)) * self.sample_period
             augmented = self._augment(grid)
-            self._tables = {**augmented, "forces": self._forces_of(augmented)}
+            x_d = self._publish(augmented["x_d"])
+            self._tables = {**augmented, "x_d": x_d, "forces": self._forces_of(augmented)}
         return k
+
+    def _publish(self, x_d: np.ndarray) -> np.ndarray:
+        """The lookup's data with the table ``x_d``; the old data miss from now on."""
+        self._lookup_data[1] = 0.0  # no rows: a controller holding them looks up again
+        rows = x_d.shape[0]
+        data = np.empty(_HEAD + rows * _NX)
+        data[:_HEAD] = self.sample_period, rows, _NX
+        table = data[_HEAD:].reshape(rows, _NX)
+        table[...] = x_d
+        self._lookup_data = data
+        return table
+
+    def states_kernel(self) -> ReferenceKernel:
+        """:meth:`states` compiled, on the sampling grid (sqpmpc.vehicle.ReferenceKernel).
+
+        It finds the times ``t0 + k dt`` that are grid points of the table in hand, and
+        misses any other (Python's :meth:`states` then evaluates them, growing the table).
+        """
+        return ReferenceKernel(_STATES_INTO, self._lookup_data)
 
     # -- heading unwrapping -------------------------------------------------------------
     def _extend_grid(self, t_end: float) -> None:
@@ -154,3 +220,13 @@ class FalconReference:
             P.M_udot * u_d * r_d,
             P.M_rdot * rdot_d + P.N_r * r_d + P.D_r * r_d * np.abs(r_d),
         ])
+
+
+
+def _address(function) -> int:
+    address = function.address
+    assert address
+    return int(address)
+
+
+_STATES_INTO = _address(_states_into)  #: the compiled lookup's address

@@ -15,7 +15,7 @@ from ..ocp import OCP
 from ..qp import QPBackend
 from ..sqp import SQPResult, SQPSettings, SQPSolver, SQPStatus
 from ..validation import measurement, positive_int
-from ..vehicle import LyapunovDesign, Reference, Vehicle
+from ..vehicle import CompiledReference, LyapunovDesign, Reference, Vehicle
 from .base import Command, SafeCommand, StepStats, SubproblemStats, shift
 from .status import OK, Fallback, StepStatus, fallback
 
@@ -134,6 +134,27 @@ class NMPC:
         self._n_thrusters = vehicle.n_thrusters
         self._n_out = vehicle.n_thrusters + self.safe.command_map.shape[0]
         self._prepared_for: float | None = None  #: time of the RTI preparation in hand
+        #: the data of the reference's compiled lookup the engine holds; None: the
+        #: reference is Python's only (no :class:`sqpmpc.vehicle.CompiledReference`)
+        self._lookup_data: np.ndarray | None = None
+        if isinstance(reference, CompiledReference):
+            self._attach_lookup()
+
+    def _attach_lookup(self) -> None:
+        """Hand the reference's compiled lookup, as it is now, to the engine's steps."""
+        assert isinstance(self.reference, CompiledReference)
+        lookup = self.reference.states_kernel()
+        self._engine.attach_reference(lookup, self.vehicle.dt)
+        self._lookup_data = lookup.data
+
+    def _reference_states(self, t: float, x: np.ndarray) -> np.ndarray:
+        """x_ref by the reference's Python lookup; the compiled one follows its data."""
+        x_ref = self.reference.states(t + self._steps, x)
+        if self._lookup_data is not None:
+            lookup = self.reference.states_kernel()  # type: ignore[attr-defined]
+            if lookup.data is not self._lookup_data:  # replaced: the old data miss
+                self._attach_lookup()
+        return x_ref
 
     def reset(self) -> None:
         """Back to the state of construction: no warm start, no RTI preparation, a fresh QP."""
@@ -213,9 +234,10 @@ class NMPC:
         engine = self._engine
         if self.solver is not engine:
             return self._peer_step(t, x)
-        x_ref = self.reference.states(t + self._steps, x)
-        try:
-            engine.step(x, x_ref, None if engine.has_previous else self._reference_thrusts(t))
+        guess = None if engine.has_previous else self._reference_thrusts(t)
+        try:  # the reference looked up in the step's call, else by Python
+            if self._lookup_data is None or not engine.step(x, None, guess, t=t):
+                engine.step(x, self._reference_states(t, x), guess)
         except BackendError:  # the backend's fault, not a bug: the safe command
             engine.settle(closed_loop.BACKEND_RAISED)
             return self._settled(t, x, engine.step_status) + (None,)
