@@ -466,31 +466,34 @@ class SQPSolver:
         return self._finish(t_start, max_iter, rti=False)
 
     # -- a controller's step (attach_command) ------------------------------------------
-    def step(self, x0: np.ndarray, x_ref: np.ndarray | None, guess: np.ndarray | None, *,
-             t: float = 0.0) -> bool:
+    def step(self, x0: np.ndarray, x_ref: np.ndarray | float,
+             guess: np.ndarray | None) -> None:
         """One solve as a controller's step, settled in the same compiled call.
 
         For an OCP without general constraints (``n_general = 0``, as a controller's).
         ``x0`` is a finite float64 array of ``nx`` entries (the controller checked it),
-        ``x_ref`` the reference ``(N + 1, nx)``, or None: the attached reference's compiled
-        lookup (:meth:`attach_reference`) writes it at the times ``t + k dt``, k = 0..N,
-        in the same call; ``guess`` the warm start when the solver holds no previous plan
-        (:attr:`has_previous`; the step clips it to the limit), else None: the step shifts
-        that plan (16). The solve ends as :meth:`solve` would from that guess (the
-        defaults of the optional inputs, settings.max_iter, no deadline, no clock
-        charged); then :func:`sqpmpc.closed_loop.settle` chooses the command and
-        :func:`~sqpmpc.closed_loop.safe_values` clips and allocates it: read them with
-        :meth:`step_outcome`, :attr:`command_thrusts` and :attr:`command_tau`. On the
-        plain path a backend error propagates; :meth:`settle` then settles the step.
+        ``x_ref`` the reference ``(N + 1, nx)``, or a time t (s, a float): the attached
+        reference's compiled lookup (:meth:`attach_reference`) then writes it in the same
+        call, at the times ``t + k dt``, k = 0..N; ``guess`` the warm start when the
+        solver holds no previous plan (:attr:`has_previous`; the step clips it to the
+        limit), else None: the step shifts that plan (16). The solve ends as :meth:`solve`
+        would from that guess (the defaults of the optional inputs, settings.max_iter, no
+        deadline, no clock charged); then :func:`sqpmpc.closed_loop.settle` chooses the
+        command and :func:`~sqpmpc.closed_loop.safe_values` clips and allocates it: read
+        them with :meth:`step_outcome`, :attr:`command_thrusts` and :attr:`command_tau`.
+        On the plain path a backend error propagates; :meth:`settle` then settles the step.
 
-        Returns False if the lookup missed (:data:`sqpmpc.vehicle.REFERENCE_MISSED`):
-        nothing was solved or settled, and the caller steps again with its own x_ref.
+        A lookup that misses (:data:`sqpmpc.vehicle.REFERENCE_MISSED`) solves and settles
+        nothing: :attr:`reference_missed` says so, and the caller steps again with x_ref.
         """
         t_start = time.perf_counter()
-        a = self._arrays
-        self._check_step(x_ref, guess)
+        a, flags = self._arrays, self._flags
+        look_up = type(x_ref) is float
+        self._check_step(x_ref, guess, look_up)
         a.x0[:] = x0
-        if x_ref is not None:
+        if look_up:
+            flags["t"][0] = x_ref
+        else:
             a.x_ref[:] = x_ref
         if guess is not None:
             _write(a.guess, guess, "guess")
@@ -499,22 +502,24 @@ class SQPSolver:
         if self._options_of != (self.settings.max_iter, None):
             self._options(self.settings.max_iter, None)
         self._prepared = False
-        flags = self._flags
-        flags["active"][0] = True
-        flags["look_up"][0], flags["t"][0] = x_ref is None, t
+        flags["active"][0], flags["look_up"][0] = True, look_up
         try:
             self._driver.solve()
             if flags["missed"][0]:
-                return False
+                return
             if not self._compiled:  # the compiled loop settles in its call; this, here
                 self._settle(self._driver.ws, -1, a.U, False)
         finally:
             flags["active"][0] = flags["look_up"][0] = False
         if self.phase_totals is not None:
             self._timings(t_start, float(a.state[0]["qp_seconds"]))
-        return True
 
-    def _check_step(self, x_ref: np.ndarray | None, guess: np.ndarray | None) -> None:
+    @property
+    def reference_missed(self) -> bool:
+        """Whether the last step's reference lookup missed (it solved nothing then)."""
+        return bool(self._flags["missed"][0])
+
+    def _check_step(self, x_ref, guess: np.ndarray | None, look_up: bool) -> None:
         """Refuse a step this solver cannot take, with what to do instead."""
         if "active" not in self._flags:
             raise InvalidParameterError("step() settles a controller's command: call "
@@ -526,13 +531,14 @@ class SQPSolver:
         if guess is None and not self.has_previous:
             raise InvalidParameterError("step() without a guess shifts the previous plan, "
                                         "and this solver holds none: pass the warm start")
-        if x_ref is None and self._reference is None:
-            raise InvalidParameterError("step() without x_ref looks it up, and this solver "
-                                        "has no reference: call attach_reference(kernel, dt)"
+        if look_up and self._reference is None:
+            raise InvalidParameterError("step() at a time t looks x_ref up, and this solver "
+                                        "has no reference: call attach_reference(lookup, dt)"
                                         " first, or pass x_ref")
-        if x_ref is not None and x_ref.shape != self._arrays.x_ref.shape:
+        if not look_up and np.shape(x_ref) != self._arrays.x_ref.shape:
             raise DimensionError(f"x_ref must have shape {self._arrays.x_ref.shape} for this "
-                                 f"OCP, got {x_ref.shape}; pass the reference at N + 1 times")
+                                 f"OCP, got {np.shape(x_ref)}; pass the reference at N + 1 "
+                                 "times, or the time t (a float) to look it up at")
 
     def settle(self, reason: int, U: np.ndarray | None = None) -> None:
         """Settle a step whose solve Python ended (a backend error, an RTI feedback).

@@ -3,9 +3,13 @@
 Usage (from a checkout, ``PYTHONPATH`` at it)::
 
     python tools/step_profile.py [--steps 600] [--rounds 3] [--form command|step]
+                                 [--reference compiled|python|both]
 
 Case I, N = 5, condensed, the compiled OSQP path, default settings: a closed loop of
-``--steps`` steps after an untimed warm-up. Each round first times the step alone, with
+``--steps`` steps after an untimed warm-up. ``--reference python`` hands the controller
+the reference as a user's own of Python only (its bound ``states`` and ``forces``, no
+compiled lookup), so the step looks it up in Python; ``both`` runs the two in each
+round, one after the other, and prints a column each. Each round first times the step alone, with
 one probe around the compiled call only, so that ``python`` (the step's time beyond its
 compiled calls) carries no probe of its own; then it times every phase that exists in
 this tree (:data:`PHASES`; absent names are skipped, so the tool profiles any revision)
@@ -60,16 +64,24 @@ def _unique() -> list[tuple]:
     return [p for p in PHASES if not (p[0] in seen or seen.add(p[0]))]
 
 
-def _controller():
+class PythonReference:
+    """A reference of Python only: the bound methods of one, without its compiled lookup."""
+
+    def __init__(self, reference) -> None:
+        self.name, self.states, self.forces = reference.name, reference.states, reference.forces
+
+
+def _controller(kind: str):
     from models.falcon import FALCON, Backstepping, FalconReference, FalconVehicle
     from models.trajectories import trajectory_by_name
     from sqpmpc.controllers import NMPC
 
     reference = FalconReference(trajectory_by_name("sine"), FALCON, 200.0)
+    given = reference if kind == "compiled" else PythonReference(reference)
     vehicle = FalconVehicle()
-    controller = NMPC(vehicle, reference, horizon=5, law=Backstepping(reference))
+    controller = NMPC(vehicle, given, horizon=5, law=Backstepping(reference))
     assert controller.solver.compiled and controller.solver.formulation == "condensed"
-    return controller, vehicle, reference
+    return controller, vehicle, given
 
 
 def _owners(controller, reference) -> dict:
@@ -85,7 +97,7 @@ class _Probe:
     """Replaces ``owner.attribute`` by a timed call; sums ns per step into ``totals``."""
 
     def __init__(self, owner, attribute: str, label: str, totals) -> None:
-        self.owner, self.attribute = owner, attribute
+        self.owner, self.attribute, self.label = owner, attribute, label
         self.original = getattr(owner, attribute)
         self.own = attribute in vars(owner)  #: a module's, or an instance's own attribute
         original, clock = self.original, time.perf_counter_ns
@@ -126,11 +138,15 @@ def _probe_cost_ns() -> float:
     return statistics.median(probed) - statistics.median(plain)
 
 
-def _run(form: str, steps: int, probes: tuple) -> tuple[list[int], list[dict[str, int]]]:
-    """One closed loop; per step its total ns and the ns of each probed phase."""
+def _run(form: str, steps: int, probes: tuple,
+         kind: str) -> tuple[list[int], list[dict[str, int]], list[str]]:
+    """One closed loop; per step its total ns and the ns of each probed phase; the probes.
+
+    A phase that a step did not call is absent from its dict.
+    """
     from models.falcon import step as plant
 
-    controller, vehicle, reference = _controller()
+    controller, vehicle, reference = _controller(kind)
     out = np.zeros(vehicle.n_thrusters + 3) if form == "step" else None
     x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
     controller.command(0.0, x)  # untimed: the warm-up simulate() does
@@ -156,7 +172,27 @@ def _run(form: str, steps: int, probes: tuple) -> tuple[list[int], list[dict[str
         x = plant(x, tau)
     for probe in installed:
         probe.remove()
-    return per_step[20:], phases[20:]  # the first steps grow the reference's tables
+    labels = [probe.label for probe in installed]
+    return per_step[20:], phases[20:], labels  # the first steps grow the reference's tables
+
+
+def _round(form: str, steps: int, kind: str, probe_ns: float, step_us: list,
+           python_us: list, by_phase: defaultdict) -> None:
+    """One round of one reference kind: the step alone, then its phases."""
+    compiled = tuple((label, o, a) for label, o, a, _ in PHASES if (o, a) in _COMPILED)
+    every = tuple((label, o, a) for label, o, a, _ in PHASES)
+    totals, phases, _ = _run(form, steps, compiled, kind)
+    for total, phase in zip(totals, phases, strict=True):
+        inner = sum(phase.values())
+        step_us.append(total / 1e3)
+        python_us.append((total - inner - probe_ns * len(phase)) / 1e3)
+    totals, phases, labels = _run(form, steps, every, kind)
+    for total, phase in zip(totals, phases, strict=True):
+        for label in labels:  # a phase this step did not call: 0
+            by_phase[label].append((phase[label] - probe_ns) / 1e3 if label in phase else 0.0)
+        top = sum(phase[label] for label, _, _, depth in _unique() if depth == 1
+                  and label in phase)
+        by_phase["other"].append((total - top - probe_ns * len(phase)) / 1e3)
 
 
 def main() -> None:
@@ -165,34 +201,32 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--form", choices=("command", "step"), default="command")
+    parser.add_argument("--reference", choices=("compiled", "python", "both"),
+                        default="compiled")
     args = parser.parse_args()
+    kinds = ("compiled", "python") if args.reference == "both" else (args.reference,)
     probe_ns = _probe_cost_ns()
-    compiled = tuple((label, o, a) for label, o, a, _ in PHASES if (o, a) in _COMPILED)
-    every = tuple((label, o, a) for label, o, a, _ in PHASES)
-    step_us, python_us, by_phase = [], [], defaultdict(list)
+    step_us: dict = {kind: [] for kind in kinds}
+    python_us: dict = {kind: [] for kind in kinds}
+    by_phase: dict = {kind: defaultdict(list) for kind in kinds}
     for _ in range(args.rounds):
-        totals, phases = _run(args.form, args.steps, compiled)
-        for total, phase in zip(totals, phases, strict=True):
-            inner = sum(phase.values())
-            step_us.append(total / 1e3)
-            python_us.append((total - inner - probe_ns * len(phase)) / 1e3)
-        totals, phases = _run(args.form, args.steps, every)
-        for total, phase in zip(totals, phases, strict=True):
-            for label in phase:
-                by_phase[label].append((phase[label] - probe_ns) / 1e3)
-            top = sum(phase[label] for label, _, _, depth in _unique() if depth == 1
-                      and label in phase)
-            n_probes = len(phase)
-            by_phase["other"].append((total - top - probe_ns * n_probes) / 1e3)
+        for kind in kinds:
+            _round(args.form, args.steps, kind, probe_ns, step_us[kind], python_us[kind],
+                   by_phase[kind])
     print(f"form {args.form}, {args.rounds} x {args.steps} steps, probe cost "
-          f"{probe_ns:.0f} ns (subtracted)")
-    print(f"{'step (no phase probes)':<32}{statistics.median(step_us):>9.1f} us")
-    print(f"{'  python beyond compiled calls':<32}{statistics.median(python_us):>9.1f} us")
+          f"{probe_ns:.0f} ns (subtracted); reference lookup: {', '.join(kinds)}")
+
+    def row(label: str, values: dict) -> None:
+        print(f"{label:<32}" + "".join(f"{statistics.median(values[k]):>11.1f}" for k in kinds)
+              + " us")
+
+    print(f"{'':<32}" + "".join(f"{kind:>11}" for kind in kinds))
+    row("step (no phase probes)", step_us)
+    row("  python beyond compiled calls", python_us)
     for label, _, _, depth in _unique():
-        if label in by_phase:
-            indent = "  " * depth
-            print(f"{indent + label:<32}{statistics.median(by_phase[label]):>9.1f} us")
-    print(f"{'  other':<32}{statistics.median(by_phase['other']):>9.1f} us")
+        if any(any(by_phase[kind].get(label, ())) for kind in kinds):  # called at all
+            row("  " * depth + label, {kind: by_phase[kind][label] for kind in kinds})
+    row("  other", {kind: by_phase[kind]["other"] for kind in kinds})
 
 
 if __name__ == "__main__":

@@ -150,11 +150,21 @@ class NMPC:
     def _reference_states(self, t: float, x: np.ndarray) -> np.ndarray:
         """x_ref by the reference's Python lookup; the compiled one follows its data."""
         x_ref = self.reference.states(t + self._steps, x)
+        self._follow_lookup()
+        return x_ref
+
+    def _initial_thrusts(self, t: float) -> np.ndarray:
+        """:meth:`_reference_thrusts`, the first step's guess; the lookup follows its data."""
+        thrusts = self._reference_thrusts(t)
+        self._follow_lookup()  # tau_d may have grown the reference's table
+        return thrusts
+
+    def _follow_lookup(self) -> None:
+        """Attach the reference's compiled lookup again if the reference replaced its data."""
         if self._lookup_data is not None:
             lookup = self.reference.states_kernel()  # type: ignore[attr-defined]
             if lookup.data is not self._lookup_data:  # replaced: the old data miss
                 self._attach_lookup()
-        return x_ref
 
     def reset(self) -> None:
         """Back to the state of construction: no warm start, no RTI preparation, a fresh QP."""
@@ -234,10 +244,14 @@ class NMPC:
         engine = self._engine
         if self.solver is not engine:
             return self._peer_step(t, x)
-        guess = None if engine.has_previous else self._reference_thrusts(t)
+        guess = None if engine.has_previous else self._initial_thrusts(t)
         try:  # the reference looked up in the step's call, else by Python
-            if self._lookup_data is None or not engine.step(x, None, guess, t=t):
+            if self._lookup_data is None:
                 engine.step(x, self._reference_states(t, x), guess)
+            else:
+                engine.step(x, t, guess)
+                if engine.reference_missed:
+                    engine.step(x, self._reference_states(t, x), guess)
         except BackendError:  # the backend's fault, not a bug: the safe command
             engine.settle(closed_loop.BACKEND_RAISED)
             return self._settled(t, x, engine.step_status) + (None,)

@@ -166,10 +166,10 @@ def test_a_step_applies_what_the_python_lookup_gives_bit_for_bit(compiled, case)
         misses.append(counted.calls - before - 1)  # less the oracle's own call just above
         x = step(x, out_kernel[4:])
     assert own.calls == len(misses)  # every step of the user's reference in Python
-    # Python looked up where the lookup had no entry: the first step (the initial guess
-    # grew the table, and replaced the data), the jump beyond the table, the step after
-    # the other caller's growth, every off-grid step
-    assert [k for k, m in enumerate(misses) if m] == [0, 40, 45, *range(60, 70)]
+    # Python looked up where the lookup had no entry: the jump beyond the table, the step
+    # after the other caller's growth, every off-grid step (the first step's guess, tau_d,
+    # grew the first table, and the controller took its new data before the step)
+    assert [k for k, m in enumerate(misses) if m] == [40, 45, *range(60, 70)]
 
 
 def test_a_controller_reset_keeps_its_reference_lookup():
@@ -195,10 +195,10 @@ def _attached_solver():
     return solver
 
 
-def test_a_step_without_x_ref_needs_an_attached_reference():
+def test_a_step_at_a_time_needs_an_attached_reference():
     solver = _attached_solver()
     with pytest.raises(InvalidParameterError, match="call attach_reference"):
-        solver.step(np.zeros(6), None, np.zeros((5, 4)), t=0.0)
+        solver.step(np.zeros(6), 0.0, np.zeros((5, 4)))
 
 
 def test_attach_reference_refuses_what_is_no_lookup():
