@@ -244,11 +244,12 @@ class NMPC:
         engine = self._engine
         if self.solver is not engine:
             return self._peer_step(t, x)
-        guess = None if engine.has_previous else self._initial_thrusts(t)
         try:  # the reference looked up in the step's call, else by Python
             if self._lookup_data is None:
-                engine.step(x, self._reference_states(t, x), guess)
+                x_ref = self.reference.states(t + self._steps, x)
+                engine.step(x, x_ref, None if engine.has_previous else self._reference_thrusts(t))
             else:
+                guess = None if engine.has_previous else self._initial_thrusts(t)
                 engine.step(x, t, guess)
                 if engine.reference_missed:
                     engine.step(x, self._reference_states(t, x), guess)

@@ -214,3 +214,19 @@ def test_attach_reference_refuses_what_is_no_lookup():
         solver.attach_reference(ReferenceKernel(lookup.states_into, lookup.data[::2]), 0.1)
     with pytest.raises(InvalidParameterError, match="dt"):
         solver.attach_reference(lookup, -0.1)
+
+
+def test_a_time_of_another_number_type_is_looked_up_as_its_float():
+    """``measurement`` makes t a float; an int or numpy time must not pass for an x_ref."""
+    vehicle, x = FalconVehicle(), np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    looked_up = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
+    own = PythonReference(FalconReference(trajectory_by_name("sine"), FALCON,
+                                          duration=DURATION))
+    by_kernel, by_python = NMPC(vehicle, looked_up, horizon=5), NMPC(vehicle, own, horizon=5)
+    counted = _Counted(looked_up)
+    out_kernel, out_python = np.empty(7), np.empty(7)
+    for t in (0, np.float64(0.1), np.float32(0.5), 3):  # 0.5: on the grid in float32 too
+        by_kernel.step(t, x, out_kernel)
+        by_python.step(float(t), x, out_python)
+        np.testing.assert_array_equal(out_kernel, out_python)
+    assert counted.calls == 0
