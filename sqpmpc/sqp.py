@@ -502,15 +502,19 @@ class SQPSolver:
         if self._options_of != (self.settings.max_iter, None):
             self._options(self.settings.max_iter, None)
         self._prepared = False
-        flags["active"][0], flags["look_up"][0] = True, look_up
+        flags["active"][0] = True
+        if look_up:  # else it is False (and untouched: a flag's write costs a step 0.3 us)
+            flags["look_up"][0] = True
         try:
             self._driver.solve()
-            if flags["missed"][0]:
+            if look_up and flags["missed"][0]:
                 return
             if not self._compiled:  # the compiled loop settles in its call; this, here
                 self._settle(self._driver.ws, -1, a.U, False)
         finally:
-            flags["active"][0] = flags["look_up"][0] = False
+            flags["active"][0] = False
+            if look_up:
+                flags["look_up"][0] = False
         if self.phase_totals is not None:
             self._timings(t_start, float(a.state[0]["qp_seconds"]))
 
