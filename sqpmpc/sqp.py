@@ -539,9 +539,9 @@ class SQPSolver:
             raise InvalidParameterError("step() at a time t looks x_ref up, and this solver "
                                         "has no reference: call attach_reference(lookup, dt)"
                                         " first, or pass x_ref")
-        if not look_up and np.shape(x_ref) != self._arrays.x_ref.shape:
+        if not look_up and x_ref.shape != self._arrays.x_ref.shape:
             raise DimensionError(f"x_ref must have shape {self._arrays.x_ref.shape} for this "
-                                 f"OCP, got {np.shape(x_ref)}; pass the reference at N + 1 "
+                                 f"OCP, got {x_ref.shape}; pass the reference at N + 1 "
                                  "times, or the time t (a float) to look it up at")
 
     def settle(self, reason: int, U: np.ndarray | None = None) -> None:
