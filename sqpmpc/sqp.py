@@ -470,15 +470,12 @@ class SQPSolver:
         return self._finish(t_start, max_iter, rti=False)
 
     # -- a controller's step (attach_command) ------------------------------------------
-    def step(self, x0: np.ndarray, x_ref: np.ndarray | float,
-             guess: np.ndarray | None) -> None:
+    def step(self, x0: np.ndarray, x_ref: np.ndarray, guess: np.ndarray | None) -> None:
         """One solve as a controller's step, settled in the same compiled call.
 
         For an OCP without general constraints (``n_general = 0``, as a controller's).
         ``x0`` is a finite float64 array of ``nx`` entries (the controller checked it),
-        ``x_ref`` the reference ``(N + 1, nx)``, or a time t (s, a float): the attached
-        reference's compiled lookup (:meth:`attach_reference`) then writes it in the same
-        call, at the times ``t + k dt``, k = 0..N; ``guess`` the warm start when the
+        ``x_ref`` the reference ``(N + 1, nx)``; ``guess`` the warm start when the
         solver holds no previous plan (:attr:`has_previous`; the step clips it to the
         limit), else None: the step shifts that plan (16). The solve ends as :meth:`solve`
         would from that guess (the defaults of the optional inputs, settings.max_iter, no
@@ -486,19 +483,32 @@ class SQPSolver:
         command and :func:`~sqpmpc.closed_loop.safe_values` clips and allocates it: read
         them with :meth:`step_outcome`, :attr:`command_thrusts` and :attr:`command_tau`.
         On the plain path a backend error propagates; :meth:`settle` then settles the step.
-
-        A lookup that misses (:data:`sqpmpc.vehicle.REFERENCE_MISSED`) solves and settles
-        nothing: :attr:`reference_missed` says so, and the caller steps again with x_ref.
         """
+        self._check_step(guess, look_up=False)
+        if x_ref.shape != self._arrays.x_ref.shape:
+            raise DimensionError(f"x_ref must have shape {self._arrays.x_ref.shape} for this "
+                                 f"OCP, got {x_ref.shape}; pass the reference at N + 1 "
+                                 "times, or call step_at(x0, t, guess) to look it up")
+        self._arrays.x_ref[:] = x_ref
+        self._step(x0, guess, look_up=False)
+
+    def step_at(self, x0: np.ndarray, t: float, guess: np.ndarray | None) -> None:
+        """:meth:`step`, with x_ref looked up at the times ``t + k dt`` (s), k = 0..N.
+
+        The attached reference's compiled lookup (:meth:`attach_reference`) writes x_ref
+        in the same call. A lookup that misses (:data:`sqpmpc.vehicle.REFERENCE_MISSED`)
+        solves and settles nothing: :attr:`reference_missed` says so, and the caller
+        takes the :meth:`step` with x_ref instead.
+        """
+        self._check_step(guess, look_up=True)
+        self._flags["t"][0] = t
+        self._step(x0, guess, look_up=True)
+
+    def _step(self, x0: np.ndarray, guess: np.ndarray | None, look_up: bool) -> None:
+        """The step of :meth:`step` and :meth:`step_at`, its x_ref or its time written."""
         t_start = time.perf_counter()
         a, flags = self._arrays, self._flags
-        look_up = type(x_ref) is float
-        self._check_step(x_ref, guess, look_up)
         a.x0[:] = x0
-        if look_up:
-            flags["t"][0] = x_ref
-        else:
-            a.x_ref[:] = x_ref
         if guess is not None:
             _write(a.guess, guess, "guess")
         if len(self._defaults) != len(_DEFAULTS):  # an earlier solve's optional inputs
@@ -527,7 +537,7 @@ class SQPSolver:
         """Whether the last step's reference lookup missed (it solved nothing then)."""
         return bool(self._flags["missed"][0])
 
-    def _check_step(self, x_ref, guess: np.ndarray | None, look_up: bool) -> None:
+    def _check_step(self, guess: np.ndarray | None, look_up: bool) -> None:
         """Refuse a step this solver cannot take, with what to do instead."""
         if "active" not in self._flags:
             raise InvalidParameterError("step() settles a controller's command: call "
@@ -540,13 +550,9 @@ class SQPSolver:
             raise InvalidParameterError("step() without a guess shifts the previous plan, "
                                         "and this solver holds none: pass the warm start")
         if look_up and self._reference is None:
-            raise InvalidParameterError("step() at a time t looks x_ref up, and this solver "
-                                        "has no reference: call attach_reference(lookup, dt)"
-                                        " first, or pass x_ref")
-        if not look_up and x_ref.shape != self._arrays.x_ref.shape:
-            raise DimensionError(f"x_ref must have shape {self._arrays.x_ref.shape} for this "
-                                 f"OCP, got {x_ref.shape}; pass the reference at N + 1 "
-                                 "times, or the time t (a float) to look it up at")
+            raise InvalidParameterError("step_at() looks x_ref up, and this solver has no "
+                                        "reference: call attach_reference(lookup, dt) first, "
+                                        "or step(x0, x_ref, guess)")
 
     def settle(self, reason: int, U: np.ndarray | None = None) -> None:
         """Settle a step whose solve Python ended (a backend error, an RTI feedback).

@@ -250,7 +250,7 @@ class NMPC:
                 engine.step(x, x_ref, None if engine.has_previous else self._reference_thrusts(t))
             else:
                 guess = None if engine.has_previous else self._initial_thrusts(t)
-                engine.step(x, t, guess)
+                engine.step_at(x, t, guess)
                 if engine.reference_missed:
                     engine.step(x, self._reference_states(t, x), guess)
         except BackendError:  # the backend's fault, not a bug: the safe command

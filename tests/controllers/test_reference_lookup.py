@@ -198,7 +198,7 @@ def _attached_solver():
 def test_a_step_at_a_time_needs_an_attached_reference():
     solver = _attached_solver()
     with pytest.raises(InvalidParameterError, match="call attach_reference"):
-        solver.step(np.zeros(6), 0.0, np.zeros((5, 4)))
+        solver.step_at(np.zeros(6), 0.0, np.zeros((5, 4)))
 
 
 def test_attach_reference_refuses_what_is_no_lookup():
