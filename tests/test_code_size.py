@@ -5,18 +5,23 @@ are harder to read and to extend. The limits hold for sqpmpc/ and experiments/.
 """
 
 import ast
+import os
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FUNCTION_LINES, STUDY_MODULE_LINES = 60, 400
+#: mutmut's copy of the sources holds every mutant of a function beside it
+MUTATED = pytest.mark.skipif("MUTANT_UNDER_TEST" in os.environ,
+                             reason="mutmut's copy of the sources holds every mutant")
 
 
 def _sources(package: str) -> list[Path]:
     return sorted((ROOT / package).rglob("*.py"))
 
 
+@MUTATED
 @pytest.mark.parametrize("package", ["sqpmpc", "experiments"])
 def test_no_function_is_over_60_lines(package):
     long = []
@@ -29,6 +34,7 @@ def test_no_function_is_over_60_lines(package):
     assert not long, long
 
 
+@MUTATED
 def test_no_study_module_is_over_400_lines():
     long = [f"{p.relative_to(ROOT)} ({n})" for p in _sources("experiments")
             if (n := len(p.read_text().splitlines())) > STUDY_MODULE_LINES]
