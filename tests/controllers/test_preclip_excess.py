@@ -96,20 +96,26 @@ def edit_the_plan(solver, edit):
     """Each step of ``solver`` settles on its solve's plan as ``edit(U)`` changed it.
 
     The real step runs (and settles); its settlement is undone, then the step settles
-    again on the edited plan, the solve's status unchanged.
+    again on the edited plan, the solve's status unchanged. Both forms of the step are
+    edited, :meth:`SQPSolver.step` and :meth:`SQPSolver.step_at` (a lookup that missed
+    solved nothing, and its step follows).
     """
-    step = solver.step
 
-    def edited(x0, x_ref, guess):
-        had, before = solver.has_previous, solver.previous_plan.copy()
-        step(x0, x_ref, guess)
-        solver._flags["has_previous"][0] = had
-        solver.previous_plan[...] = before
-        U = solver._arrays.U.copy()
-        edit(U)
-        solver.settle(-1, U)
+    def edited_form(step):
+        def edited(*args):
+            had, before = solver.has_previous, solver.previous_plan.copy()
+            step(*args)
+            if step.__name__ == "step_at" and solver.reference_missed:
+                return
+            solver._flags["has_previous"][0] = had
+            solver.previous_plan[...] = before
+            U = solver._arrays.U.copy()
+            edit(U)
+            solver.settle(-1, U)
 
-    solver.step = edited
+        return edited
+
+    solver.step, solver.step_at = edited_form(solver.step), edited_form(solver.step_at)
 
 
 def _patched(ctrl, first_surge):
