@@ -36,8 +36,10 @@ class Phase(Enum):
     QP_UPDATE = "qp_update"  #: OSQP's timer: scaling, refactorization
     QP_SOLVE = "qp_solve"  #: OSQP's timer: ADMM
     QP_HANDOVER = "qp_handover"  #: the QPs' time but OSQP's: their data in, answers out
-    ENGINE = "engine"  #: model, condensing, decisions, line search, the drivers' Python
-    CONTROLLER = "controller"  #: reference, warm start, assumed trajectories, contraction
+    #: model, condensing, decisions, line search, the drivers' Python; NMPC's reference
+    #: lookup too where its reference has a compiled one (it runs in the solve's call)
+    ENGINE = "engine"
+    CONTROLLER = "controller"  #: Python lookups, warm start, assumed trajectories, contraction
 
 
 @dataclass(frozen=True)
