@@ -199,9 +199,11 @@ def _paper(args) -> int:
 
 
 def _bench(args) -> int:
+    # run_benchmarks from its module, not the package's lazy attribute: one attribute
+    # stands for it (and a test's patch of it reaches this call)
     from experiments.bench.config import BenchConfig
-    from experiments.bench.suite import run_benchmarks  # not the package's lazy attribute,
-    from experiments.runs import COORDINATION_FIELDS  # so that one attribute stands for it
+    from experiments.bench.suite import run_benchmarks
+    from experiments.runs import COORDINATION_FIELDS
 
     run_benchmarks(Path(args.out), BenchConfig(
         quick=args.quick, rti=args.rti, contraction=args.contraction, clock=args.clock,

@@ -84,6 +84,9 @@ class SQPSettings:
             raise InvalidParameterError(f"backtrack must be in (0, 1), got {self.backtrack!r}")
         if not self.armijo < 0.5:
             raise InvalidParameterError(f"armijo must be below 0.5, got {self.armijo!r}")
+        if not self.decrease_rtol < 1.0:  # a fraction of the cost: 1 stops every solve at once
+            raise InvalidParameterError(f"decrease_rtol must be below 1 (a fraction of the "
+                                        f"cost; the default is 1e-13), got {self.decrease_rtol!r}")
 
 
 @dataclass(frozen=True, eq=False)

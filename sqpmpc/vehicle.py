@@ -135,8 +135,12 @@ class ReferenceKernel:
 class CompiledReference(Reference, Protocol):  # pragma: no mutate block
     """A reference that also offers its lookup in compiled code, for a controller's step."""
 
-    def states_kernel(self) -> ReferenceKernel:
-        """The compiled lookup of :meth:`states` and the data it reads now."""
+    def states_kernel(self) -> ReferenceKernel | None:
+        """The compiled lookup of :meth:`states` and the data it reads now.
+
+        None when this object's :meth:`states` has no compiled form (a subclass that
+        overrides it): its controllers look it up in Python.
+        """
         ...
 
 

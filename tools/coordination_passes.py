@@ -20,6 +20,8 @@ from sqpmpc.controllers import DMPC
 from sqpmpc.controllers.coordination import Coordination
 from sqpmpc.sqp import SQPSettings
 
+#: tight, at the default rounding stop (decrease_rtol 1e-13, which the passes do not need
+#: below: the KKT tests' 1e-15 is for the residual's floor, docs/coordination.md)
 TIGHT = SQPSettings(max_iter=300, kkt_tol=1e-14, step_tol=1e-15, warn=False)
 PASSES, TOLERANCE = 300, 1e-6  #: the cap, and the largest force change (N) of a fixed point
 #: Offsets of the measured state from the reference: m, m, rad, m/s, m/s, rad/s.

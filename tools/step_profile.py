@@ -48,6 +48,7 @@ PHASES = (
     ("reference lookup", "reference", "states", 2),
     ("initial guess", "controller", "_reference_thrusts", 2),
     ("solver.step", "solver", "step", 2),
+    ("solver.step_at", "solver", "step_at", 2),
     ("compiled call", "driver", "_loop", 3),
     ("_settled", "controller", "_settled", 2),
     ("step_outcome", "solver", "step_outcome", 3),

@@ -127,12 +127,15 @@ class FalconReference:
         self._lookup_data = data
         return table
 
-    def states_kernel(self) -> ReferenceKernel:
+    def states_kernel(self) -> ReferenceKernel | None:
         """:meth:`states` compiled, on the sampling grid (sqpmpc.vehicle.ReferenceKernel).
 
         It finds the times ``t0 + k dt`` that are grid points of the table in hand, and
         misses any other (Python's :meth:`states` then evaluates them, growing the table).
+        None for a subclass whose own :meth:`states` the kernel would not compute.
         """
+        if type(self).states is not FalconReference.states:
+            return None
         return ReferenceKernel(_STATES_INTO, self._lookup_data)
 
     # -- heading unwrapping -------------------------------------------------------------
@@ -222,11 +225,9 @@ class FalconReference:
         ])
 
 
-
 def _address(function) -> int:
-    address = function.address
-    assert address
-    return int(address)
+    """The C address of a compiled ``cfunc``."""
+    return int(function.address)
 
 
 _STATES_INTO = _address(_states_into)  #: the compiled lookup's address

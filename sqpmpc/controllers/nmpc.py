@@ -116,7 +116,6 @@ class NMPC:
                  compiled: bool | str = "auto") -> None:
         self.horizon = positive_int(horizon, "horizon N")
         self.vehicle = vehicle
-        self.reference = reference
         self.ocp = centralized_ocp(vehicle, self.horizon)
         if rti and hessian != "gauss-newton":
             raise InvalidParameterError("the real-time iteration uses the Gauss-Newton Hessian;"
@@ -134,18 +133,29 @@ class NMPC:
         self._n_thrusters = vehicle.n_thrusters
         self._n_out = vehicle.n_thrusters + self.safe.command_map.shape[0]
         self._prepared_for: float | None = None  #: time of the RTI preparation in hand
+        self.reference = reference  # its compiled lookup, if it has one, attached
+
+    @property
+    def reference(self) -> Reference:
+        """The reference x_d(t); assigning one attaches its compiled lookup, if it has one."""
+        return self._reference
+
+    @reference.setter
+    def reference(self, reference: Reference) -> None:
+        self._reference = reference
         #: the data of the reference's compiled lookup the engine holds; None: the
-        #: reference is Python's only (no :class:`sqpmpc.vehicle.CompiledReference`)
+        #: reference is Python's only (no :class:`sqpmpc.vehicle.CompiledReference`, or
+        #: its ``states_kernel()`` is None)
         self._lookup_data: np.ndarray | None = None
-        if isinstance(reference, CompiledReference):
-            self._attach_lookup()
+        self._attach_lookup()
 
     def _attach_lookup(self) -> None:
         """Hand the reference's compiled lookup, as it is now, to the engine's steps."""
-        assert isinstance(self.reference, CompiledReference)
-        lookup = self.reference.states_kernel()
-        self._engine.attach_reference(lookup, self.vehicle.dt)
-        self._lookup_data = lookup.data
+        if isinstance(self._reference, CompiledReference):
+            lookup = self._reference.states_kernel()
+            if lookup is not None:
+                self._engine.attach_reference(lookup, self.vehicle.dt)
+                self._lookup_data = lookup.data
 
     def _reference_states(self, t: float, x: np.ndarray) -> np.ndarray:
         """x_ref by the reference's Python lookup; the compiled one follows its data."""
@@ -162,8 +172,9 @@ class NMPC:
     def _follow_lookup(self) -> None:
         """Attach the reference's compiled lookup again if the reference replaced its data."""
         if self._lookup_data is not None:
-            lookup = self.reference.states_kernel()  # type: ignore[attr-defined]
-            if lookup.data is not self._lookup_data:  # replaced: the old data miss
+            lookup = self._reference.states_kernel()  # type: ignore[attr-defined]
+            if lookup is None or lookup.data is not self._lookup_data:  # the old data miss
+                self._lookup_data = None
                 self._attach_lookup()
 
     def reset(self) -> None:

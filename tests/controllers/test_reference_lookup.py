@@ -230,3 +230,52 @@ def test_a_time_of_another_number_type_is_looked_up_as_its_float():
         by_python.step(float(t), x, out_python)
         np.testing.assert_array_equal(out_kernel, out_python)
     assert counted.calls == 0
+
+
+class _Shifted(FalconReference):
+    """A subclass with its own states: x_d 1 m further east (the kernel knows nothing of it)."""
+
+    def states(self, times, x_now=None):
+        x_d = super().states(times, x_now).copy()
+        x_d[:, 0] += 1.0
+        return x_d
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_reference_assigned_later_or_overriding_states_is_the_one_looked_up(compiled):
+    """The step's x_ref is ``controller.reference.states``'s, whatever replaced it."""
+    vehicle = FalconVehicle()
+    sine = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
+    nmpc = NMPC(vehicle, sine, horizon=5, compiled=compiled)
+    x, out = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), np.empty(7)
+    nmpc.step(0.0, x, out)
+    times = 0.1 + np.arange(6) * 0.1
+    for reference in (FalconReference(trajectory_by_name("circle"), FALCON, duration=DURATION),
+                      PythonReference(FalconReference(trajectory_by_name("eight"), FALCON,
+                                                      duration=DURATION)),
+                      _Shifted(trajectory_by_name("sine"), FALCON, duration=DURATION)):
+        nmpc.reference = reference
+        nmpc.step(0.1, x, out)
+        np.testing.assert_array_equal(nmpc.solver._arrays.x_ref, reference.states(times, x))
+    assert _Shifted(trajectory_by_name("sine"), FALCON).states_kernel() is None
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_lookup_that_misses_solves_and_settles_nothing(compiled):
+    """``step_at`` beyond the table leaves the plan, the command and the outcome as they were."""
+    vehicle = FalconVehicle()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
+    nmpc = NMPC(vehicle, reference, horizon=5, compiled=compiled)
+    x, out = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), np.empty(7)
+    nmpc.step(0.0, x, out)
+    solver = nmpc.solver
+    solver._arrays.U[...] += 1.0  # an iterate no step solved: settling on it would show
+    before = (solver.command.copy(), solver.previous_plan.copy(), solver.step_outcome(),
+              solver._arrays.U.copy(), solver.has_previous)
+    solver.step_at(x, 900.0, None)  # far beyond the table: a miss
+    assert solver.reference_missed
+    after = (solver.command, solver.previous_plan, solver.step_outcome(), solver._arrays.U,
+             solver.has_previous)
+    for was, now in zip(before, after, strict=True):
+        np.testing.assert_array_equal(now, was)
+    assert not solver._flags["active"][0] and not solver._flags["look_up"][0]

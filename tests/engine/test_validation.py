@@ -558,6 +558,12 @@ API_CASES = [
         ["decrease_rtol must be a finite number > 0", "got 0.0"],
     ),
     (
+        "a rounding fraction of the whole cost",
+        lambda: SQPSettings(decrease_rtol=1.0),
+        InvalidParameterError,
+        ["decrease_rtol must be below 1", "got 1.0"],
+    ),
+    (
         "an unknown SQP Hessian",
         lambda: SQPSolver(_ocp(), hessian="bfgs"),
         UnknownNameError,
