@@ -196,7 +196,7 @@ class FalconReference:
         k = self._grid_index(t)
         x_d = self._tables["x_d"][k] if k is not None else self._augment(t)["x_d"]
         if x_now is not None:
-            turns = round((float(x_now[2]) - float(x_d[0, 2])) / TWO_PI)
+            turns = _branch_turns(float(x_now[2]), float(x_d[0, 2]))  # the kernel's rule
             if turns:
                 x_d[:, 2] += TWO_PI * turns
         return x_d
