@@ -520,7 +520,7 @@ class SQPSolver:
             self._options(self.settings.max_iter, None)
         self._prepared = False
         flags["active"][0] = True
-        if look_up:  # else it is False (and untouched: a flag's write costs a step 0.3 us)
+        if look_up:  # else it is False already: left untouched, as a write costs a step
             flags["look_up"][0] = True
         try:
             self._driver.solve()

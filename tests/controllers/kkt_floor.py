@@ -25,8 +25,8 @@ from sqpmpc.qp import DAQPBackend, OSQPBackend, OSQPSettings, QpsolversBackend
 from tests.controllers import test_coordination as tc
 
 N = tc.N
-#: The test's settings before decrease_rtol was lowered: the rounding stop at its default.
-BEFORE = replace(tc.TIGHT, decrease_rtol=SQPSettings().decrease_rtol)
+#: The tight settings at the default rounding stop (the KKT tests lower it to 1e-15).
+DEFAULT_STOP = replace(tc.TIGHT, decrease_rtol=SQPSettings().decrease_rtol)
 #: What ended an SQP solve, from the start of its message (sqpmpc.sqp._message).
 STOPS = (("KKT residual", "converged"), ("predicted decrease", "rounding"),
          ("no further decrease", "stalled"), ("step", "small step"),
@@ -41,7 +41,7 @@ def stop(message: str) -> str:
     return message
 
 
-def run(t, x, settings=BEFORE, backend="daqp", passes=tc.PASSES, tolerance=1e-9,
+def run(t, x, settings=DEFAULT_STOP, backend="daqp", passes=tc.PASSES, tolerance=1e-9,
         damping=0.5, proximal=0.0, centralized_weights=False):
     """The fixed point at (t, x): F, passes, the last pass's plan change (N) and stops.
 
@@ -129,11 +129,11 @@ def experiment(name: str, states, **settings) -> None:
 
 
 def settings_rows(states) -> None:
-    """Groups 1-3 and the rounding stop, each setting changed alone from BEFORE."""
+    """Groups 1-3 and the rounding stop, each setting changed alone from DEFAULT_STOP."""
     experiment("the test before (TIGHT, decrease_rtol 1e-13)", states)
     for kkt, step, cap in ((1e-6, 1e-4, 50), (1e-10, 1e-9, 300), (1e-300, 1e-300, 1000)):
         experiment(f"SQP kkt_tol {kkt:g}, step_tol {step:g}, max_iter {cap}", states,
-                   settings=replace(BEFORE, kkt_tol=kkt, step_tol=step, max_iter=cap))
+                   settings=replace(DEFAULT_STOP, kkt_tol=kkt, step_tol=step, max_iter=cap))
     for name, backend in (
             ("DAQP primal/dual tol 1e-6", DAQPBackend(1e-6, 1e-6)),
             ("DAQP primal/dual tol 1e-13", DAQPBackend(1e-13, 1e-13)),
@@ -152,7 +152,7 @@ def settings_rows(states) -> None:
         experiment(name + ", 1000 passes", states, passes=1000, **kw)
     for rtol in (1e-14, 1e-15, 1e-16):
         experiment(f"SQP decrease_rtol {rtol:g}", states,
-                   settings=replace(BEFORE, decrease_rtol=rtol))
+                   settings=replace(DEFAULT_STOP, decrease_rtol=rtol))
 
 
 def main() -> None:
