@@ -199,8 +199,7 @@ def _paper(args) -> int:
 
 
 def _bench(args) -> int:
-    # run_benchmarks from its module, not the package's lazy attribute: one attribute
-    # stands for it (and a test's patch of it reaches this call)
+    # run_benchmarks from its module, not the package's lazy attribute: one name for it
     from experiments.bench.config import BenchConfig
     from experiments.bench.suite import run_benchmarks
     from experiments.runs import COORDINATION_FIELDS
