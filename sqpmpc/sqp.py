@@ -11,6 +11,7 @@ backend (:mod:`sqpmpc.plain`). Both read and write one workspace (:mod:`sqpmpc.w
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from collections.abc import Iterator, Mapping
@@ -504,6 +505,9 @@ class SQPSolver:
         takes the :meth:`step` with x_ref instead.
         """
         self._check_step(guess, look_up=True)
+        if type(t) is not float or not math.isfinite(t):
+            raise InvalidParameterError(f"step_at() looks x_ref up at a time t (s): expected a "
+                                        f"finite float, got {t!r}; pass float(t)")
         self._flags["t"][0] = t
         self._step(x0, guess, look_up=True)
 

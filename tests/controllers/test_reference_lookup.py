@@ -201,6 +201,15 @@ def test_a_step_at_a_time_needs_an_attached_reference():
         solver.step_at(np.zeros(6), 0.0, np.zeros((5, 4)))
 
 
+@pytest.mark.parametrize("t", [float("nan"), "0.1", 1])
+def test_a_step_at_a_time_that_is_no_finite_float_is_refused(t):
+    solver = _attached_solver()
+    reference = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
+    solver.attach_reference(reference.states_kernel(), DT)
+    with pytest.raises(InvalidParameterError, match="expected a finite float"):
+        solver.step_at(np.zeros(6), t, np.zeros((5, 4)))
+
+
 def test_attach_reference_refuses_what_is_no_lookup():
     reference = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
     lookup = reference.states_kernel()
