@@ -212,6 +212,19 @@ def test_a_linear_and_a_proximal_term_ride_on_the_reference_input():
     assert reference_with_terms(u, r) is u
 
 
+@pytest.mark.parametrize("dtype", [np.int64, np.float32])
+def test_the_centralized_gradient_is_computed_in_float64_whatever_the_forces_type(dtype):
+    """Forces (N) given as integers or float32 are their values, the gradient float64's."""
+    vehicle, reference, _ = setting()
+    t, x = states(1, seed=3)[0]
+    x_ref = reference.states(t + np.arange(N + 1) * vehicle.dt, x)
+    F = np.random.default_rng(1).integers(-200, 200, (N, 3))  # exact in either type
+    central = CentralizedCost(vehicle, N)
+    grad = central.gradient(x, F.astype(dtype), x_ref)
+    assert grad.dtype == np.float64
+    np.testing.assert_array_equal(grad, central.gradient(x, F.astype(np.float64), x_ref))
+
+
 # -- the fixed point against the oracle's KKT conditions ---------------------------------
 def test_the_sensitivity_fixed_point_meets_the_oracles_centralized_kkt_conditions():
     residuals = []
