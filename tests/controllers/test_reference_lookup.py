@@ -250,14 +250,19 @@ class _Shifted(FalconReference):
         return x_d
 
 
+def _after_one_step(compiled):
+    """``(nmpc, x, out)``: an NMPC on Case I's sine after its first step at t = 0."""
+    reference = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
+    nmpc = NMPC(FalconVehicle(), reference, horizon=5, compiled=compiled)
+    x, out = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), np.empty(7)
+    nmpc.step(0.0, x, out)
+    return nmpc, x, out
+
+
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_reference_assigned_later_or_overriding_states_is_the_one_looked_up(compiled):
     """The step's x_ref is ``controller.reference.states``'s, whatever replaced it."""
-    vehicle = FalconVehicle()
-    sine = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
-    nmpc = NMPC(vehicle, sine, horizon=5, compiled=compiled)
-    x, out = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), np.empty(7)
-    nmpc.step(0.0, x, out)
+    nmpc, x, out = _after_one_step(compiled)
     times = 0.1 + np.arange(6) * 0.1
     for reference in (FalconReference(trajectory_by_name("circle"), FALCON, duration=DURATION),
                       PythonReference(FalconReference(trajectory_by_name("eight"), FALCON,
@@ -272,11 +277,7 @@ def test_a_reference_assigned_later_or_overriding_states_is_the_one_looked_up(co
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_lookup_that_misses_solves_and_settles_nothing(compiled):
     """``step_at`` beyond the table leaves the plan, the command and the outcome as they were."""
-    vehicle = FalconVehicle()
-    reference = FalconReference(trajectory_by_name("sine"), FALCON, duration=DURATION)
-    nmpc = NMPC(vehicle, reference, horizon=5, compiled=compiled)
-    x, out = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), np.empty(7)
-    nmpc.step(0.0, x, out)
+    nmpc, x, _ = _after_one_step(compiled)
     solver = nmpc.solver
     solver._arrays.U[...] += 1.0  # an iterate no step solved: settling on it would show
     before = (solver.command.copy(), solver.previous_plan.copy(), solver.step_outcome(),
