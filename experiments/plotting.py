@@ -25,11 +25,26 @@ RUN_COLOURS = {"bsc": OKABE_ITO[0], "nmpc": OKABE_ITO[2], "dmpc": OKABE_ITO[3],
                "mdmpc": OKABE_ITO[1], "rdmpc": OKABE_ITO[4], "ref": "black"}
 
 
+#: The raster formats' resolution (dots per inch); the layout is computed at it.
+DPI = 120
+
+
 def save_figure(fig, path_without_suffix: Path, formats=("png",)) -> None:
-    """Save ``fig`` atomically in each format, then close it."""
+    """Save ``fig`` atomically in each format, cropped to its tight bounding box, then close it.
+
+    The layout engine and the bounding box run once, on one draw at ``DPI``, and every
+    format renders that one layout: one draw per format, where savefig's ``"tight"`` lays
+    out and draws twice per format.
+    """
+    fig.set_dpi(DPI)
+    fig.draw_without_rendering()
+    box = fig.get_tightbbox().padded(matplotlib.rcParams["savefig.pad_inches"])
+    with matplotlib.rc_context({"figure.autolayout": False,
+                                "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)  # keep the layout just computed (None: no engine at all)
     for fmt in formats:
         buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=120, bbox_inches="tight")
+        fig.savefig(buf, format=fmt, dpi=DPI, bbox_inches=box)
         atomic_write(Path(f"{path_without_suffix}.{fmt}"), buf.getvalue())
     plt.close(fig)
 
