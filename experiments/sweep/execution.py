@@ -10,7 +10,7 @@ import traceback
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 
 import numpy as np
@@ -79,14 +79,27 @@ def _quiet_worker() -> None:
     ANNOUNCE["compilation"] = False
 
 
+def _clean_start():
+    """A start method whose workers begin clean, without the parent's threads or workspaces.
+
+    forkserver where the platform has it: one server process imports this module once, the
+    first time a pool starts, and forks every worker of every later pool from that import.
+    spawn elsewhere: each worker imports the package afresh.
+    """
+    if "forkserver" not in get_all_start_methods():
+        return get_context("spawn")
+    context = get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    return context
+
+
 def local(specs: list[SweepRun], workers: int, trajectory_dir: str | None) -> Iterator[SweepRow]:
     """The rows of ``specs`` as they finish, on ``workers`` processes (1: this one)."""
     if workers == 1:
         for spec in specs:
             yield execute(spec, trajectory_dir)
         return
-    # spawn: the workers start clean, without the parent's threads or OSQP workspaces.
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
+    with ProcessPoolExecutor(workers, mp_context=_clean_start(),
                              initializer=_quiet_worker) as pool:
         futures = [pool.submit(execute, spec, trajectory_dir) for spec in specs]
         try:
