@@ -243,7 +243,7 @@ def _sweep(args) -> int:
     with PhaseBars(disable=args.quiet) as bars:
         rows = sweep(design, Path(args.out), workers=args.workers, dask=args.dask,
                      save_trajectories=args.save_trajectories, fmt=args.format,
-                     progress=bars)
+                     progress=bars, plots=args.plots)
     if not args.quiet:
         failed = sum(bool(r.error) for r in rows)
         converged = sum(bool(r.converged) for r in rows)
@@ -363,8 +363,8 @@ def _add_sweep_parser(sub) -> None:
                    help="rDMPC t_max in seconds (default: 0.1)")
     _add_coordination_options(p, d)
     p.add_argument("--out", required=True, help="result folder; a rerun resumes it")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress bars, no compilation notice")
+    p.add_argument("--quiet", action="store_true", help="no progress bars, no compilation notice")
+    p.add_argument("--no-plots", dest="plots", action="store_false", help="the table, no figures")
     p.set_defaults(func=_sweep)
 
 

@@ -47,7 +47,7 @@ SAMPLES = {
 }
 #: Options that shape what a command prints or where it writes, not the run itself.
 OUTPUT = {"simulate": {"--out", "--quiet", "--no-plots", "--controller"}, "solve": {"--json"},
-          "paper": set(), "bench": set(), "sweep": {"--out", "--quiet"}}
+          "paper": set(), "bench": set(), "sweep": {"--out", "--quiet", "--no-plots"}}
 
 
 def _subparsers():
