@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
 from sqpmpc.errors import InvalidParameterError, NonFiniteError, TrajectoryError, unknown_name
 
@@ -143,6 +142,8 @@ class ClosedSpline(PlanarTrajectory):
                 "spline closes itself: the last waypoint must not repeat the first)")
         knots = np.concatenate([[0.0], np.cumsum(chord)]) / speed
         self.period = float(knots[-1])
+        from scipy.interpolate import make_interp_spline  # here: scipy.interpolate loads slowly
+
         self._spline = make_interp_spline(knots, closed, k=5, bc_type="periodic")
 
     def derivatives(self, t):

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import qpsolvers
-
 from ..errors import InvalidParameterError, UnknownNameError
 from .base import QPBackend, QPSolution, QPStatus
 from .clarabel_native import ClarabelBackend
 from .daqp_native import DAQPBackend
 from .osqp_native import OSQPBackend, OSQPSettings
-from .qpsolvers_backend import QpsolversBackend
+from .qpsolvers_backend import QpsolversBackend, qpsolvers_module
 
 __all__ = ["QPBackend", "QPSolution", "QPStatus", "ClarabelBackend", "DAQPBackend",
            "OSQPBackend", "OSQPSettings", "QpsolversBackend", "available_backends",
@@ -29,8 +27,9 @@ def available_backends() -> list[str]:
     installed), and every solver qpsolvers finds; a solver with a native backend is
     reached through qpsolvers as ``qpsolvers:<name>``.
     """
-    names = ["osqp"] + [n for n in ("clarabel", "daqp") if n in qpsolvers.available_solvers]
-    for solver in qpsolvers.available_solvers:
+    installed = qpsolvers_module().available_solvers
+    names = ["osqp"] + [n for n in ("clarabel", "daqp") if n in installed]
+    for solver in installed:
         names.append(f"qpsolvers:{solver}" if solver in NATIVE else solver)
     return names
 
@@ -46,6 +45,7 @@ def make_backend(name: str | QPBackend = "osqp", **options) -> QPBackend:
         return name
     if name == "osqp":
         return OSQPBackend(OSQPSettings.from_options(**options))
+    qpsolvers = qpsolvers_module()
     if name in _NATIVE_CLASSES and name in qpsolvers.available_solvers:
         return _NATIVE_CLASSES[name](**options)
     solver = name.removeprefix("qpsolvers:")

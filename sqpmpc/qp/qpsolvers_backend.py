@@ -6,11 +6,20 @@ import time
 import warnings
 
 import numpy as np
-import qpsolvers
 import scipy.sparse as sp
 
 from ..errors import BackendError
 from .base import QPSolution, QPStatus
+
+
+def qpsolvers_module():
+    """qpsolvers, imported on first use: its import probes every installed solver.
+
+    So a process that only uses the native backends (the default) starts without it.
+    """
+    import qpsolvers
+
+    return qpsolvers
 
 #: Tolerances handed to each solver so that its solutions are comparable with native OSQP.
 _TOLERANCES = {
@@ -70,7 +79,7 @@ class QpsolversBackend:
         self.eps = float(next((self.options[k] for k in _TOLERANCE_OPTIONS
                                if self.options.get(k)), DEFAULT_EPS))
         #: matrices as qpsolvers' sparse interface of this solver takes them
-        self.sparse = solver in qpsolvers.sparse_solvers
+        self.sparse = solver in qpsolvers_module().sparse_solvers
         self.phase_time = {"update": 0.0, "solve": 0.0}  #: qpsolvers sets up in the solve
 
     def solve(self, H, q, lb, ub, G=None, h=None, x0=None, y0=None) -> QPSolution:
@@ -84,6 +93,7 @@ class QpsolversBackend:
         Gm = None if G is None else (sp.csc_matrix(G) if self.sparse else G)
         # Infinite bounds are replaced by a large finite one for solvers that need it.
         lbf, ubf = np.maximum(lb, -BIG_BOUND), np.minimum(ub, BIG_BOUND)
+        qpsolvers = qpsolvers_module()
         problem = qpsolvers.Problem(P, q, Gm, h, None, None, lbf, ubf)
         try:
             with warnings.catch_warnings():

@@ -2,7 +2,8 @@
 
 ``python -m tests.engine.cache_worker`` solves one small OCP on each driver and formulation
 (the compiled one, the plain one, the plain one with a Python model), with a full SQP
-solve and an RTI preparation and feedback each, and prints their outcomes as JSON. Run
+solve and an RTI preparation and feedback each, and prints their outcomes as JSON, with
+the slow imports (``DEFERRED``) that the process made. Run
 after the parent has solved the same problems, the child loads every kernel from numba's
 warm on-disk cache: a cached function also linked into another cached kernel once failed
 to load there ("SystemError ... descr is NULL").
@@ -11,6 +12,7 @@ to load there ("SystemError ... descr is NULL").
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 
@@ -47,5 +49,11 @@ def outcomes() -> dict[str, list]:
     return out
 
 
+#: Modules that load slowly and that solves on the default backend never need.
+DEFERRED = ("qpsolvers", "scipy.interpolate")
+
+
 if __name__ == "__main__":
-    print(json.dumps(outcomes()))
+    solved = outcomes()
+    print(json.dumps({"outcomes": solved,
+                      "deferred imports made": [m for m in DEFERRED if m in sys.modules]}))

@@ -574,7 +574,9 @@ def test_a_process_with_a_warm_cache_loads_every_entry_and_solves_alike():
                            cwd=Path(__file__).resolve().parents[2], capture_output=True,
                            text=True, timeout=900)
     assert child.returncode == 0, child.stderr[-2000:]
-    assert json.loads(child.stdout.strip().splitlines()[-1]) == here
+    printed = json.loads(child.stdout.strip().splitlines()[-1])
+    assert printed["outcomes"] == here
+    assert printed["deferred imports made"] == []  # OSQP and Falcon's sine need neither
 
 
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])
