@@ -79,6 +79,30 @@ def test_a_process_pool_and_a_local_dask_cluster_give_a_serial_sweeps_rows(tmp_p
     assert _without_timing(read_table(tmp_path / "pool")) == _without_timing(pool)
 
 
+def _connect_timeout():
+    """In a pool's worker: the value of a module constant there."""
+    from experiments.sweep import execution
+
+    return execution.CONNECT_TIMEOUT
+
+
+def test_a_pools_workers_start_from_a_fresh_import_not_a_copy_of_this_process(monkeypatch):
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_all_start_methods
+
+    from experiments.sweep import execution
+
+    monkeypatch.setattr(execution, "CONNECT_TIMEOUT", "changed in the parent")
+    context = execution._clean_start()
+    if "forkserver" in get_all_start_methods():  # Linux and macOS
+        assert context.get_start_method() == "forkserver"
+    for _ in range(2):  # a later pool forks from the same server: still the import's value
+        with ProcessPoolExecutor(1, mp_context=context) as pool:
+            assert pool.submit(_connect_timeout).result() == "10s"
+    monkeypatch.setattr(execution, "get_all_start_methods", lambda: ["spawn"])
+    assert execution._clean_start().get_start_method() == "spawn"  # where forkserver is not
+
+
 def test_two_sweeps_with_rdmpc_on_a_binding_budget_give_identical_rows(tmp_path):
     first = sweep(BINDING_RDMPC, tmp_path / "a", workers=1, plots=False)
     second = sweep(BINDING_RDMPC, tmp_path / "b", workers=1, plots=False)
@@ -258,7 +282,7 @@ def test_a_sweep_killed_mid_run_resumes_to_the_rows_of_an_uninterrupted_one(tmp_
     # rDMPC on a budget that binds: its rows repeat only because its clock is the cost clock
     args = ["sweep", "--controllers", "bsc,nmpc,rdmpc", "--trajectories", "sine,eight",
             "--seeds", "4", "--steps", "60", "--time-budget", "0.0002", "--workers", "1",
-            "--format", "csv", "--quiet"]
+            "--format", "csv", "--quiet", "--no-plots"]
     full, killed = tmp_path / "full", tmp_path / "killed"
     assert main([*args, "--out", str(full)]) == 0
     command = [sys.executable, "-m", "experiments.cli", *args, "--out", str(killed)]
@@ -284,6 +308,7 @@ def test_a_sweep_killed_mid_run_resumes_to_the_rows_of_an_uninterrupted_one(tmp_
     # no torn file: every line parses, and the table has one row a run
     assert all(json.loads(line) for line in _lines(killed))
     assert len(read_table(killed)) == len(reference)
+    assert not list(full.glob("*.png")) and not list(killed.glob("*.png"))  # --no-plots
 
 
 @pytest.mark.parametrize(
