@@ -451,7 +451,7 @@ def test_a_qpsolvers_answer_beyond_a_row_or_a_bound_is_a_failure(monkeypatch, sc
         sol.found, sol.x = True, np.array(answer)
         return sol
 
-    monkeypatch.setattr(qpsolvers_backend.qpsolvers, "solve_problem", found)
+    monkeypatch.setattr(qpsolvers, "solve_problem", found)
     H, q, lb, ub, G, h = _box_and_row_qp()
     solution = qpsolvers_backend.QpsolversBackend("osqp").solve(H, q, scale * lb, scale * ub,
                                                                 G, scale * h)
