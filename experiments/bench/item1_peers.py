@@ -14,7 +14,7 @@ from .loop import Loop, SolverRun, closed_loop
 from .progress import Progress, Work, loop_work
 from .solvers import casadi, casadi_available, engine, silenced
 
-QUICK, FULL = Size(60, (5,)), Size(300, (5,))
+QUICK, FULL = Size(30, (5,)), Size(300, (5,))
 TRAJECTORIES = ("sine", "eight")
 NLPSOL_MS = 300.0  #: the ETA's weight of building a CasADi solver
 

@@ -15,7 +15,7 @@ from .loop import after_the_first, case_i, position_rmse_m
 from .progress import Progress, Work, loop_work
 from .stats import Spread
 
-QUICK, FULL = Size(60, (5, 10, 20)), Size(150, (5, 10, 20, 40, 80))
+QUICK, FULL = Size(30, (5, 10, 20)), Size(150, (5, 10, 20, 40, 80))
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from .loop import after_the_first, case_i, position_rmse_m
 from .progress import Progress, Work, loop_work
 from .stats import Spread, spread_if_reported
 
-QUICK, FULL = Size(60, (3, 5, 10)), Size(150, (3, 5, 10, 20, 40, 80))
+QUICK, FULL = Size(30, (3, 5, 10)), Size(150, (3, 5, 10, 20, 40, 80))
 #: from this N on a run takes a third of the steps (at least MIN_LONG_STEPS): a
 #: distributed update there takes a large part of the sampling period
 LONG_N, MIN_LONG_STEPS = 80, 20

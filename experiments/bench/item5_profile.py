@@ -25,7 +25,7 @@ from .loop import DT, X0
 from .progress import Progress, Work, loop_work
 from .stats import Spread
 
-QUICK, FULL = Size(60, (5,)), Size(300, (5,))
+QUICK, FULL = Size(30, (5,)), Size(300, (5,))
 #: the solver timers' keys that a step's phases are made of
 TIMERS = ("total", "qp", "qp_update", "qp_solve", "engine")
 

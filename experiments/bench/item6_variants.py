@@ -20,8 +20,8 @@ from .progress import Progress, Work, loop_work
 from .solvers import engine
 from .stats import Spread
 
-QUICK, FULL = Size(60, (5, 10)), Size(300, (5, 40))
-HESSIANS_QUICK, HESSIANS_FULL = Size(60, (5, 10)), Size(100, (5, 40))
+QUICK, FULL = Size(30, (5, 10)), Size(300, (5, 40))
+HESSIANS_QUICK, HESSIANS_FULL = Size(30, (5, 10)), Size(100, (5, 40))
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from .loop import after_the_first, case_i
 from .progress import Progress, Work, loop_work
 from .stats import Spread
 
-QUICK, FULL = Size(60, (5, 10, 20)), Size(60, (5, 10, 20, 40, 80))
+QUICK, FULL = Size(30, (5, 10, 20)), Size(60, (5, 10, 20, 40, 80))
 #: beyond this N a run takes a third of the steps (at least MIN_LONG_STEPS)
 LONG_N, MIN_LONG_STEPS = 20, 20
 #: Clarabel's gap tolerance, the eps of (9)'s a-priori i_IP = sqrt(N m) log(1/eps)
