@@ -18,6 +18,7 @@ from models.falcon import Backstepping, FalconReference, FalconVehicle
 from models.trajectories import Sinusoid
 from sqpmpc import SQPSettings
 from sqpmpc.controllers import DMPC, MDMPC
+from sqpmpc.controllers.base import shift
 from sqpmpc.controllers.communication import Communication
 from sqpmpc.controllers.coordination import (
     CentralizedCost,
@@ -268,6 +269,28 @@ def test_the_gaps_centralized_optimum_is_scipys():
         J = cost_grad(dmpc.last_step.solution.ravel())[0]
         assert stats.extra["gap_cost_rel"] == pytest.approx((J - best.fun) / best.fun,
                                                             rel=1e-3, abs=1e-8)
+
+
+def test_the_gaps_optimum_is_solved_from_the_plan_then_also_from_the_last_optimum_shifted(
+        monkeypatch):
+    """The documented starts: the plan clipped into the force box, and F* of the last step."""
+    from sqpmpc.controllers import coordination
+
+    vehicle, reference, law = setting()
+    starts, solve = [], coordination.CentralizedCost.optimum
+    monkeypatch.setattr(coordination.CentralizedCost, "optimum",
+                        lambda self, x, x_ref, u_ref, U0, backend: (
+                            starts.append(U0.copy()), solve(self, x, x_ref, u_ref, U0, backend))[1])
+    dmpc = DMPC(vehicle, reference, horizon=N, law=law, diagnose_gap=True)
+    limit = vehicle.force_limit
+    [(t0, x0), (t1, x1)] = states(2, seed=11)
+    dmpc.command(t0, x0)
+    [first], F_star = starts, dmpc._optimum
+    np.testing.assert_array_equal(first, np.clip(dmpc.last_step.solution, -limit, limit))
+    dmpc.command(t1, x1)
+    assert len(starts) == 3
+    np.testing.assert_array_equal(starts[1], np.clip(dmpc.last_step.solution, -limit, limit))
+    np.testing.assert_array_equal(starts[2], shift(F_star))
 
 
 @pytest.mark.parametrize("scheme", ["jacobi", "sensitivity", "gauss-seidel"])

@@ -25,7 +25,11 @@ def _workspace(formulation: str, backend):
 
 
 class Spying(OSQPBackend):
-    """Native OSQP that records the dual warm start of each call and fails on request."""
+    """Native OSQP that records the dual warm start of each call and fails on request.
+
+    A requested failure still returns duals, as OSQP's certificate of primal infeasibility
+    does: a failed QP's duals, present or not, are no warm start.
+    """
 
     def __init__(self):
         super().__init__()
@@ -35,7 +39,8 @@ class Spying(OSQPBackend):
         self.warm.append(None if y0 is None else y0.copy())
         if self.fail_next:
             self.fail_next = False
-            return QPSolution(None, None, QPStatus.FAILED, 3, "injected")
+            rows = lb.size + (0 if G is None else G.shape[0])
+            return QPSolution(None, np.full(rows, 7.0), QPStatus.FAILED, 3, "injected")
         return super().solve(H, q, lb, ub, G, h, x0, y0)
 
 

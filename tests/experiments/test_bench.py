@@ -135,7 +135,8 @@ def test_mdmpc_with_both_hessians_counts_every_subproblem_solve(bench):
     from experiments.bench.item6_variants import HESSIANS_QUICK
 
     for h in rows:  # three subproblems an update, every update after the first
-        assert h.subproblem_solves == 3 * (HESSIANS_QUICK.steps - 1) and 0 <= h.cap_hits <= h.subproblem_solves
+        assert h.subproblem_solves == 3 * (HESSIANS_QUICK.steps - 1)
+        assert 0 <= h.cap_hits <= h.subproblem_solves
 
 
 def test_interior_point_iterations_are_measured_for_nmpc_and_every_subproblem(bench):

@@ -478,6 +478,18 @@ def test_a_rows_metrics_are_its_runs_summary_and_an_interrupted_run_is_no_row(mo
         execute(SweepRun("bsc", "sine", 0, 0.0, 0.0, "", 0, (0.0,) * 6, 3))
 
 
+def test_a_row_read_back_from_its_columns_is_the_row_itself():
+    """A journal line (the row's columns) gives back the row, whatever its wall clock."""
+    from experiments.sweep import SweepRun, execute
+    from experiments.sweep.table import row_of
+
+    run = SweepRun("nmpc", "sine", 4, 0.1, 0.5, "osqp", 3, (0.1, -0.2, 0, 0, 0, 0), 6)
+    measured = execute(run)
+    failed = SweepRow(run, None, None, "BackendError: no solver", "Traceback ...", 0.0)
+    for row in (measured, failed, dataclasses.replace(measured, wall_s=0.0)):
+        assert row_of(json.loads(json.dumps(columns(row))), run) == row
+
+
 def test_an_unknown_results_format_is_refused_before_any_run(tmp_path):
     with pytest.raises(UnknownNameError, match="unknown results format 'xml'; expected one of: "
                                                "auto, parquet, csv"):
