@@ -39,13 +39,15 @@ def save_figure(fig, path_without_suffix: Path, formats=("png",)) -> None:
     fig.set_dpi(DPI)
     fig.draw_without_rendering()
     box = fig.get_tightbbox().padded(matplotlib.rcParams["savefig.pad_inches"])
+    # No engine from here on: the layout just computed stays. The rc settings hold through
+    # the saves, since each savefig sets the engine again from them when it ends.
     with matplotlib.rc_context({"figure.autolayout": False,
                                 "figure.constrained_layout.use": False}):
-        fig.set_layout_engine(None)  # keep the layout just computed (None: no engine at all)
-    for fmt in formats:
-        buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=DPI, bbox_inches=box)
-        atomic_write(Path(f"{path_without_suffix}.{fmt}"), buf.getvalue())
+        fig.set_layout_engine(None)
+        for fmt in formats:
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=DPI, bbox_inches=box)
+            atomic_write(Path(f"{path_without_suffix}.{fmt}"), buf.getvalue())
     plt.close(fig)
 
 
