@@ -82,9 +82,12 @@ def _quiet_worker() -> None:
 def _clean_start():
     """A start method whose workers begin clean, without the parent's threads or workspaces.
 
-    forkserver where the platform has it: one server process imports this module once, the
-    first time a pool starts, and forks every worker of every later pool from that import.
-    spawn elsewhere: each worker imports the package afresh.
+    forkserver where the platform has it: one server process, started with this process's
+    first pool, imports this module once and forks every worker of every later pool from
+    that import. Those workers see the environment (``os.environ``) of that first start,
+    not a later one; in a process whose forkserver something else started first, they
+    import the package on first use instead. spawn elsewhere: each worker imports the
+    package afresh, in the environment of its own pool's start.
     """
     if "forkserver" not in get_all_start_methods():
         return get_context("spawn")

@@ -17,20 +17,25 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..plotting import LABELS, RUN_COLOURS, save_figure  # noqa: E402
-from .table import columns  # noqa: E402
+from .table import FIGURES, columns  # noqa: E402
 from .theorem3 import theorem3_on  # noqa: E402
 
 GRID = 41  #: points per axis of the (26) map
-#: The figures, by file name.
-FIGURES = ("success_vs_plant_error", "region_of_attraction", "theorem3")
 
 
 def plot_sweep(rows, design, out: Path, advance: Callable[[int], None] | None = None) -> None:
-    """Write the :data:`FIGURES` as PNGs into ``out``; ``advance(1)`` after each."""
+    """Write the :data:`~.table.FIGURES` as PNGs into ``out``; ``advance(1)`` after each.
+
+    From runs that all raised there is nothing to draw: an earlier sweep's figure of that
+    name is removed.
+    """
     ok = [columns(r) for r in rows if not r.error]
-    for draw in (_success_against_plant_error, _region_of_attraction, _theorem3):  # FIGURES
-        if ok:  # nothing to draw from runs that all raised
-            draw(ok, design, Path(out))
+    draws = (_success_against_plant_error, _region_of_attraction, _theorem3)
+    for name, draw in zip(FIGURES, draws, strict=True):
+        if ok:
+            draw(ok, design, Path(out) / name)
+        else:
+            (Path(out) / f"{name}.png").unlink(missing_ok=True)
         if advance is not None:
             advance(1)
 
@@ -39,7 +44,7 @@ def _rate(rows) -> float:
     return float(np.mean([bool(r["converged"]) for r in rows])) if rows else np.nan
 
 
-def _success_against_plant_error(rows, design, out: Path) -> None:
+def _success_against_plant_error(rows, design, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
     errors = sorted({r["plant_error"] for r in rows})
     for ctrl in design.controllers:
@@ -55,7 +60,7 @@ def _success_against_plant_error(rows, design, out: Path) -> None:
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
     ax.legend()
-    save_figure(fig, out / "success_vs_plant_error")
+    save_figure(fig, path)
 
 
 def _condition_map(trajectory: str, half: float, steps: int):
@@ -69,7 +74,7 @@ def _condition_map(trajectory: str, half: float, steps: int):
     return axis, lhs, TAU_MAX
 
 
-def _region_of_attraction(rows, design, out: Path) -> None:
+def _region_of_attraction(rows, design, path: Path) -> None:
     # One plant: the most nominal of the design (smallest error and disturbance), so that
     # each marker is one run; the other plants are in success_vs_plant_error.
     error = min(r["plant_error"] for r in rows)
@@ -124,10 +129,10 @@ def _region_of_attraction(rows, design, out: Path) -> None:
             break
     fig.suptitle(f"Empirical region of attraction (plant error {100 * error:.0f}%, disturbance "
                  f"x{scale:g}) and Theorem 3's condition (26) (grey)")
-    save_figure(fig, out / "region_of_attraction")
+    save_figure(fig, path)
 
 
-def _theorem3(rows, design, out: Path) -> None:
+def _theorem3(rows, design, path: Path) -> None:
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     for traj in design.trajectories:
         sel = sorted((r for r in rows if r["trajectory"] == traj), key=lambda r: r["chi0_norm"])
@@ -154,4 +159,4 @@ def _theorem3(rows, design, out: Path) -> None:
     right.set_ylim(-0.05, 1.05)
     right.legend(fontsize=8)
     right.grid(alpha=0.3)
-    save_figure(fig, out / "theorem3")
+    save_figure(fig, path)

@@ -16,13 +16,16 @@ from .execution import kinds, local, on_dask, warm_up
 from .journal import Journal, load_rows
 from .progress import Progress, Silent
 from .row import SweepRow
-from .table import FORMATS, row_of, write_table
+from .table import FIGURES, FORMATS, row_of, write_table
 
 
 def sweep(design: SweepDesign, out: Path, workers: int | None = None, dask: str | None = None,
           save_trajectories: bool = False, fmt: str = "auto", plots: bool = True,
           progress: Progress | None = None) -> list[SweepRow]:
     """Run every run of ``design`` not yet in ``out``; write results and plots; return the rows.
+
+    Without ``plots`` an earlier sweep's figures in ``out`` are removed, so that no figure
+    there shows other rows than the table.
 
     The phases, each reported to ``progress``: ``kernels`` (one warm-up a controller
     set-up: numba compiles or loads the kernels here, before any run), ``runs``,
@@ -61,8 +64,11 @@ def sweep(design: SweepDesign, out: Path, workers: int | None = None, dask: str 
     write_table(table, out, fmt)
     progress.advance()
     if plots:
-        from .plots import FIGURES, plot_sweep
+        from .plots import plot_sweep
 
         progress.phase("plots", len(FIGURES))
         plot_sweep(table, design, out, progress.advance)
+    else:  # an earlier sweep's figures here would no longer show the table
+        for name in FIGURES:
+            (out / f"{name}.png").unlink(missing_ok=True)
     return table

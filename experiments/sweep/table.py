@@ -24,6 +24,8 @@ from .row import Outcome, SweepRow, Theorem3
 #: Columns that measure the machine, not the closed loop: they differ between reruns.
 TIMING_COLUMNS = ("solve_wall_ms_median", "solve_wall_ms_p95", "solve_wall_ms_max", "wall_s")
 FORMATS = ("auto", "parquet", "csv")
+#: The figures a sweep draws beside its table (experiments/sweep/plots.py), by file name.
+FIGURES = ("success_vs_plant_error", "region_of_attraction", "theorem3")
 #: The initial offset's columns, in the order of :attr:`SweepRun.offset`.
 OFFSET_COLUMNS = tuple(f"offset_{n}" for n in ("x", "y", "psi", "u", "v", "r"))
 _INPUTS = ("run_id", "controller", "trajectory", "horizon", "plant_error", "disturbance_scale",

@@ -87,18 +87,26 @@ def _connect_timeout():
 
 
 def test_a_pools_workers_start_from_a_fresh_import_not_a_copy_of_this_process(monkeypatch):
+    import os
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_all_start_methods
 
     from experiments.sweep import execution
+    from tests.experiments.pool_probe import preloaded_and_parent
 
     monkeypatch.setattr(execution, "CONNECT_TIMEOUT", "changed in the parent")
     context = execution._clean_start()
-    if "forkserver" in get_all_start_methods():  # Linux and macOS
-        assert context.get_start_method() == "forkserver"
+    forkserver = "forkserver" in get_all_start_methods()  # Linux and macOS
+    assert context.get_start_method() == ("forkserver" if forkserver else "spawn")
+    parents = set()
     for _ in range(2):  # a later pool forks from the same server: still the import's value
         with ProcessPoolExecutor(1, mp_context=context) as pool:
-            assert pool.submit(_connect_timeout).result() == "10s"
+            preloaded, parent = pool.submit(preloaded_and_parent).result()  # before the next
+            assert pool.submit(_connect_timeout).result() == "10s"  # (which imports the sweep)
+        assert preloaded == forkserver  # the server imported the sweep before any task
+        parents.add(parent)
+    if forkserver:  # both pools' workers are children of one server, not of this process
+        assert len(parents) == 1 and os.getpid() not in parents
     monkeypatch.setattr(execution, "get_all_start_methods", lambda: ["spawn"])
     assert execution._clean_start().get_start_method() == "spawn"  # where forkserver is not
 
@@ -164,6 +172,24 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_sweep_goes_on(tmp_path
     ok = next(r for r in rows if not r.error)
     assert np.isfinite(ok.outcome.position_rmse)
     assert (tmp_path / "results.csv").exists() and (tmp_path / "region_of_attraction.png").exists()
+
+
+def test_no_figure_left_in_a_sweeps_folder_shows_other_rows_than_its_table(tmp_path):
+    from experiments.sweep.table import FIGURES
+
+    def earlier_figures(out):
+        out.mkdir()
+        for name in (*FIGURES, "mine"):  # a file of the user's own stays
+            (out / f"{name}.png").write_bytes(b"an earlier sweep's figure")
+
+    earlier_figures(tmp_path / "no-plots")
+    sweep(SMALL, tmp_path / "no-plots", workers=1, plots=False)
+    assert sorted(p.name for p in (tmp_path / "no-plots").glob("*.png")) == ["mine.png"]
+    earlier_figures(tmp_path / "all-raised")  # plots on, but nothing to draw
+    all_raise = SweepDesign(controllers=("mdmpc",), backends=("no-such-solver",), steps=5)
+    rows = sweep(all_raise, tmp_path / "all-raised", workers=1)
+    assert rows and all(r.error for r in rows)
+    assert sorted(p.name for p in (tmp_path / "all-raised").glob("*.png")) == ["mine.png"]
 
 
 def test_cli_example_gives_one_row_per_run(tmp_path, capsys):
