@@ -22,7 +22,8 @@ class Parser(argparse.ArgumentParser):
 
     def add_argument(self, *args, **kwargs):  # noqa: D102
         action = super().add_argument(*args, **kwargs)
-        if (action.help and action.default not in (None, False, argparse.SUPPRESS)
+        if (action.help and action.nargs != 0  # a flag: its default is the flag's absence
+                and action.default not in (None, False, argparse.SUPPRESS)
                 and "default" not in action.help):
             action.help += " (default: %(default)s)"
         if action.option_strings:

@@ -15,7 +15,7 @@ from .base import QPSolution, QPStatus
 def qpsolvers_module():
     """qpsolvers, imported on first use: its import probes every installed solver.
 
-    So a process that only uses the native backends (the default) starts without it.
+    So a process that only uses native OSQP (the default backend) never imports it.
     """
     import qpsolvers
 

@@ -291,6 +291,10 @@ def test_the_gaps_optimum_is_solved_from_the_plan_then_also_from_the_last_optimu
     assert len(starts) == 3
     np.testing.assert_array_equal(starts[1], np.clip(dmpc.last_step.solution, -limit, limit))
     np.testing.assert_array_equal(starts[2], shift(F_star))
+    beyond = 2.0 * limit * np.sign(dmpc.last_step.solution)  # a plan outside the force box
+    times = t1 + np.arange(N + 1) * vehicle.dt
+    dmpc.gap(t1, x1, times, reference.states(times, x1), beyond)
+    np.testing.assert_array_equal(starts[3], np.clip(beyond, -limit, limit))
 
 
 @pytest.mark.parametrize("scheme", ["jacobi", "sensitivity", "gauss-seidel"])

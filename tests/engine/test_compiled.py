@@ -560,8 +560,13 @@ def test_osqps_c_matrices_point_at_arrays_the_caller_keeps_alive():
     np.testing.assert_array_equal(keep[2], matrix.data)
 
 
-def test_a_process_with_a_warm_cache_loads_every_entry_and_solves_alike():
-    """Every driver's solve and RTI, here and then in a child that loads them from the cache."""
+@pytest.fixture(scope="module")
+def warm_cache_child():
+    """The cache worker's outcomes here, and what it printed in a child process.
+
+    Solving here first fills numba's cache if it was cold; the child loads every kernel
+    from it (tests/engine/cache_worker.py).
+    """
     import json
     import subprocess
     import sys
@@ -569,14 +574,24 @@ def test_a_process_with_a_warm_cache_loads_every_entry_and_solves_alike():
 
     from . import cache_worker
 
-    here = json.loads(json.dumps(cache_worker.outcomes()))  # fills the cache if it was cold
+    here = json.loads(json.dumps(cache_worker.outcomes()))
     child = subprocess.run([sys.executable, "-m", "tests.engine.cache_worker"],
                            cwd=Path(__file__).resolve().parents[2], capture_output=True,
                            text=True, timeout=900)
     assert child.returncode == 0, child.stderr[-2000:]
-    printed = json.loads(child.stdout.strip().splitlines()[-1])
+    return here, json.loads(child.stdout.strip().splitlines()[-1])
+
+
+def test_a_process_with_a_warm_cache_loads_every_entry_and_solves_alike(warm_cache_child):
+    """Every driver's solve and RTI, here and then in a child that loads them from the cache."""
+    here, printed = warm_cache_child
     assert printed["outcomes"] == here
-    assert printed["deferred imports made"] == []  # OSQP and Falcon's sine need neither
+
+
+def test_a_process_that_solves_on_native_osqp_never_imports_qpsolvers_or_scipy_interpolate(
+        warm_cache_child):
+    """Both load slowly, and a solve on the default backend of Falcon's sine needs neither."""
+    assert warm_cache_child[1]["deferred imports made"] == []
 
 
 @pytest.mark.parametrize("formulation", ["condensed", "sparse"])

@@ -132,10 +132,8 @@ def test_mdmpc_with_both_hessians_counts_every_subproblem_solve(bench):
     rows = bench[1].mdmpc_hessians
     assert {(h.N, h.hessian) for h in rows} == {(5, "gauss-newton"), (5, "exact"),
                                                (10, "gauss-newton"), (10, "exact")}
-    from experiments.bench.item6_variants import HESSIANS_QUICK
-
-    for h in rows:  # three subproblems an update, every update after the first
-        assert h.subproblem_solves == 3 * (HESSIANS_QUICK.steps - 1)
+    for h in rows:  # three subproblems an update, every update after the first of 30
+        assert h.subproblem_solves == 3 * 29
         assert 0 <= h.cap_hits <= h.subproblem_solves
 
 
