@@ -233,7 +233,7 @@ def test_result_files_respect_the_umask(umask, mode, tmp_path):
     assert (tmp_path / "summary.json").stat().st_mode & 0o777 == mode
 
 
-def test_every_option_has_help_and_shows_its_default():
+def test_every_option_has_help_and_shows_its_default_and_no_flag_does():
     import argparse
 
     from experiments.cli import build_parser
@@ -245,8 +245,11 @@ def test_every_option_has_help_and_shows_its_default():
             if isinstance(action, argparse._HelpAction):
                 continue
             assert action.help, f"{name} {action.option_strings}: no help"
-            if action.default not in (None, False) and not action.required:
-                assert "default" in action.help, f"{name} {action.option_strings}"
+            shown = "default" in action.help % vars(action)
+            if action.nargs == 0:  # a flag: its default is its absence ("default: True" on
+                assert not shown, f"{name} {action.option_strings}"  # --no-plots misled)
+            elif action.default not in (None, False) and not action.required:
+                assert shown, f"{name} {action.option_strings}"
 
 
 @pytest.mark.parametrize("flag, value, fragment", [("--plant-error", "5", "above 100%"),

@@ -66,14 +66,6 @@ def test_every_option_of_every_subcommand_has_a_sample():
         assert options == set(SAMPLES[name]) | OUTPUT[name], name
 
 
-def test_a_flags_help_names_no_default():
-    """A flag's default is its absence; "(default: True)" on --no-plots read as the opposite."""
-    for name, parser in _subparsers().items():
-        for action in parser._actions:
-            if action.option_strings and action.nargs == 0 and action.help:
-                assert "default" not in action.help % vars(action), (name, action.dest)
-
-
 def _simulate_args(controller, option, value):
     extra = ["--disturbance", "paper"] if option == "--disturbance-scale" else []
     argv = ["simulate", "--controller", controller, *_argv(option, value), *extra,
