@@ -10,7 +10,7 @@ EXIT_USAGE = 2
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors, exit status 2, and each option's default in its help.
+    """argparse with one-line errors, exit status 2, and each valued option's default in its help.
 
     The options given on the command line are recorded in the namespace's ``given`` (their
     ``dest`` names), so that one that does not apply to the run can be refused.

@@ -7,7 +7,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
-from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.layout_engine import ConstrainedLayoutEngine, TightLayoutEngine
 from PIL import Image
 
 from experiments.plotting import DPI, save_figure
@@ -54,9 +54,10 @@ def test_every_format_is_what_savefig_itself_crops_tight(tmp_path):
         assert abs(saved_in - ref_in) <= 2 / DPI
 
 
-def test_the_layout_runs_once_and_each_format_is_one_draw(tmp_path, monkeypatch):
+@pytest.mark.parametrize("rc", [{}, {"figure.autolayout": True},
+                                {"figure.constrained_layout.use": True}])
+def test_the_layout_runs_once_and_each_format_is_one_draw(tmp_path, monkeypatch, rc):
     calls = {"layout": 0, "draw": 0}
-    layout, draw = ConstrainedLayoutEngine.execute, Figure.draw
 
     def counted(name, method):
         def wrapper(self, *args, **kwargs):
@@ -64,9 +65,11 @@ def test_the_layout_runs_once_and_each_format_is_one_draw(tmp_path, monkeypatch)
             return method(self, *args, **kwargs)
         return wrapper
 
-    monkeypatch.setattr(ConstrainedLayoutEngine, "execute", counted("layout", layout))
-    monkeypatch.setattr(Figure, "draw", counted("draw", draw))
-    save_figure(_figure(), tmp_path / "saved", ("png", "pdf", "svg"))
+    for engine in (ConstrainedLayoutEngine, TightLayoutEngine):
+        monkeypatch.setattr(engine, "execute", counted("layout", engine.execute))
+    monkeypatch.setattr(Figure, "draw", counted("draw", Figure.draw))
+    with matplotlib.rc_context(rc):
+        save_figure(_figure(), tmp_path / "saved", ("png", "pdf", "svg"))
     assert calls == {"layout": 1, "draw": 1 + 3}
 
 

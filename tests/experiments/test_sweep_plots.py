@@ -23,7 +23,7 @@ def test_each_nominal_run_is_one_marker_at_its_offset_named_by_its_outcome(monke
             _run("mdmpc", 0.6, 0.1, False, scale=1.0)]
     design = SimpleNamespace(trajectories=("circle",), controllers=("nmpc", "mdmpc"),
                              position_offset=1.0, steps=10)
-    plots._region_of_attraction(rows, design, tmp_path)
+    plots._region_of_attraction(rows, design, tmp_path / "region_of_attraction")
     (fig,) = figures
     nmpc, mdmpc = fig.axes[:2]
     series = {c.get_label(): c.get_offsets().tolist() for c in nmpc.collections
@@ -43,7 +43,7 @@ def test_the_success_panel_is_each_controllers_converged_fraction_by_chi_0(monke
     rows = [{"trajectory": "circle", "controller": "nmpc", "chi0_norm": c, "converged": ok,
              "theorem3_lhs": 1.0 + c} for c, ok in zip(chi, converged, strict=True)]
     design = SimpleNamespace(trajectories=("circle",), controllers=("nmpc",))
-    plots._theorem3(rows, design, tmp_path)
+    plots._theorem3(rows, design, tmp_path / "theorem3")
     (fig,) = figures
     right = fig.axes[1]
     (line,) = right.get_lines()
