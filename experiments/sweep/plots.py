@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..plotting import LABELS, RUN_COLOURS, save_figure  # noqa: E402
-from .table import FIGURES, columns  # noqa: E402
+from .table import FIGURES, columns, remove_figure  # noqa: E402
 from .theorem3 import theorem3_on  # noqa: E402
 
 GRID = 41  #: points per axis of the (26) map
@@ -35,7 +35,7 @@ def plot_sweep(rows, design, out: Path, advance: Callable[[int], None] | None = 
         if ok:
             draw(ok, design, Path(out) / name)
         else:
-            (Path(out) / f"{name}.png").unlink(missing_ok=True)
+            remove_figure(out, name)
         if advance is not None:
             advance(1)
 

@@ -16,7 +16,7 @@ from .execution import kinds, local, on_dask, warm_up
 from .journal import Journal, load_rows
 from .progress import Progress, Silent
 from .row import SweepRow
-from .table import FIGURES, FORMATS, row_of, write_table
+from .table import FIGURES, FORMATS, remove_figure, row_of, write_table
 
 
 def sweep(design: SweepDesign, out: Path, workers: int | None = None, dask: str | None = None,
@@ -70,5 +70,5 @@ def sweep(design: SweepDesign, out: Path, workers: int | None = None, dask: str 
         plot_sweep(table, design, out, progress.advance)
     else:  # an earlier sweep's figures here would no longer show the table
         for name in FIGURES:
-            (out / f"{name}.png").unlink(missing_ok=True)
+            remove_figure(out, name)
     return table

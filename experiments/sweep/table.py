@@ -118,3 +118,8 @@ def _parsed(column: str, text: str):
     if kind is bool:
         return text == "True"
     return kind(float(text)) if kind is int else float(text)
+
+
+def remove_figure(out: Path, name: str) -> None:
+    """Remove the figure ``name`` of :data:`FIGURES` from ``out``, if a sweep drew it there."""
+    (Path(out) / f"{name}.png").unlink(missing_ok=True)
