@@ -171,7 +171,10 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_sweep_goes_on(tmp_path
     assert not any(r.traceback for r in rows if not r.error)
     ok = next(r for r in rows if not r.error)
     assert np.isfinite(ok.outcome.position_rmse)
-    assert (tmp_path / "results.csv").exists() and (tmp_path / "region_of_attraction.png").exists()
+    assert (tmp_path / "results.csv").exists()
+    # the three figures the docs name, under their names, from the runs that did not raise
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [
+        "region_of_attraction.png", "success_vs_plant_error.png", "theorem3.png"]
 
 
 def test_no_figure_left_in_a_sweeps_folder_shows_other_rows_than_its_table(tmp_path):
