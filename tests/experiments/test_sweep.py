@@ -172,7 +172,7 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_sweep_goes_on(tmp_path
     ok = next(r for r in rows if not r.error)
     assert np.isfinite(ok.outcome.position_rmse)
     assert (tmp_path / "results.csv").exists()
-    # the three figures the docs name, under their names, from the runs that did not raise
+    # the three figures docs/sweep-2026-12-14.md shows, under their names
     assert sorted(p.name for p in tmp_path.glob("*.png")) == [
         "region_of_attraction.png", "success_vs_plant_error.png", "theorem3.png"]
 
